@@ -1,0 +1,18 @@
+"""Forecasters: one contract (:class:`Forecaster`), baselines and VAR."""
+
+from foreco.forecast.base import (
+    Forecaster,
+    ForecastStream,
+    check_is_fitted,
+    load_forecaster,
+    make_forecaster,
+    registered_forecasters,
+)
+from foreco.forecast.simple import Hold, MovingAverage
+from foreco.forecast.var import VAR, companion_matrix, fit_var_ols, var_forecast
+
+__all__ = [
+    "Forecaster", "ForecastStream", "Hold", "MovingAverage", "VAR",
+    "check_is_fitted", "companion_matrix", "fit_var_ols", "load_forecaster",
+    "make_forecaster", "registered_forecasters", "var_forecast",
+]

@@ -1,0 +1,187 @@
+"""Vector autoregression fitted by ordinary least squares (the paper's FoReCo model).
+
+``y_t = intercept + sum_{l=1..R} coef[l-1] @ y_{t-l}``, statsmodels' convention. The fit solves
+the normal equations by Cholesky with one step of iterative refinement, which keeps the
+coefficients equal to statsmodels' QR/pinv solution to ~1e-10 while being several times faster.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy import linalg
+
+from foreco.data.trajectory import as_trajectory_array
+from foreco.errors import ConfigError, DataError
+from foreco.forecast.base import Forecaster, check_lags
+
+_TRENDS = ("c", "n")
+
+
+def lagged_design(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarray, np.ndarray]:
+    """Design matrix and targets of a VAR(R).
+
+    Parameters
+    ----------
+    y : ndarray of shape (T, d)
+    lags : int
+        R.
+    trend : {"c", "n"}
+        With or without intercept column.
+
+    Returns
+    -------
+    Z : ndarray of shape (T - R, [1 +] R * d)
+        Row t holds ``[1, y_{t-1}, y_{t-2}, ..., y_{t-R}]`` (lag 1 first, statsmodels' order).
+    Y : ndarray of shape (T - R, d)
+        Targets ``y_t``.
+    """
+    n, d = y.shape
+    # windows[t] = y[t : t + R] (oldest first); reversed so lag 1 comes first
+    windows = sliding_window_view(y[:-1], lags, axis=0)[:, :, ::-1]  # (T-R, d, R)
+    lagged = windows.transpose(0, 2, 1).reshape(n - lags, lags * d)
+    columns = [lagged] if trend == "n" else [np.ones((n - lags, 1)), lagged]
+    return np.hstack(columns), y[lags:]
+
+
+def fit_var_ols(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares VAR(R) coefficients.
+
+    Parameters
+    ----------
+    y : ndarray of shape (T, d)
+    lags : int
+    trend : {"c", "n"}
+
+    Returns
+    -------
+    coef : ndarray of shape (R, d, d)
+        ``coef[l]`` multiplies ``y_{t-l-1}``.
+    intercept : ndarray of shape (d,)
+        Zero when ``trend="n"``.
+    """
+    y = as_trajectory_array(y, "y", min_rows=lags + 2)
+    lags = check_lags(lags)
+    if trend not in _TRENDS:
+        raise ConfigError(f"'trend' must be one of {_TRENDS}, got {trend!r}")
+    d = y.shape[1]
+    Z, Y = lagged_design(y, lags, trend)
+    if Z.shape[0] < Z.shape[1]:
+        raise DataError(f"VAR({lags}) needs more than {Z.shape[1] + lags} commands, got {len(y)}")
+    params = _solve_least_squares(Z, Y)
+    k = 0 if trend == "n" else 1
+    intercept = params[0].copy() if k else np.zeros(d)
+    coef = params[k:].reshape(lags, d, d).transpose(0, 2, 1).copy()
+    return coef, intercept
+
+
+_MAX_REFINEMENTS = 6
+
+
+def _solve_least_squares(Z: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Solve min ||Y - Z B|| by Cholesky of Z'Z with iterative refinement.
+
+    Smooth joint trajectories make the lagged columns nearly collinear (cond(Z) ~ 1e6), so the
+    normal equations alone lose about twice the digits of a QR solve; a few refinement steps on
+    the residual recover them at the cost of one pass over Z each.
+    """
+    gram = Z.T @ Z
+    try:
+        factor = linalg.cho_factor(gram, lower=False, check_finite=False)
+    except linalg.LinAlgError:
+        # rank deficient (e.g. a joint that never moves): fall back to the minimum-norm solution
+        return np.linalg.lstsq(Z, Y, rcond=None)[0]
+    params = linalg.cho_solve(factor, Z.T @ Y, check_finite=False)
+    scale = np.abs(params).max() or 1.0
+    for _ in range(_MAX_REFINEMENTS):
+        correction = linalg.cho_solve(factor, Z.T @ (Y - Z @ params), check_finite=False)
+        params += correction
+        if np.abs(correction).max() <= 1e-13 * scale:
+            break
+    return params
+
+
+def companion_matrix(coef: np.ndarray) -> np.ndarray:
+    """Companion matrix of a VAR, ndarray of shape (R*d, R*d); stable iff spectral radius < 1."""
+    lags, d, _ = coef.shape
+    top = np.hstack(list(coef))
+    if lags == 1:
+        return top
+    bottom = np.hstack([np.eye(d * (lags - 1)), np.zeros((d * (lags - 1), d))])
+    return np.vstack([top, bottom])
+
+
+def var_forecast(history: np.ndarray, coef: np.ndarray, intercept: np.ndarray,
+                 steps: int = 1) -> np.ndarray:
+    """Iterated VAR forecast.
+
+    Parameters
+    ----------
+    history : ndarray of shape (R, d)
+        Last R commands, oldest first.
+    coef : ndarray of shape (R, d, d)
+    intercept : ndarray of shape (d,)
+    steps : int
+
+    Returns
+    -------
+    ndarray of shape (steps, d)
+    """
+    weights = stacked_weights(coef)
+    buffer = np.array(history[-coef.shape[0]:], dtype=np.float64)
+    out = np.empty((steps, coef.shape[1]))
+    for k in range(steps):
+        out[k] = intercept + weights @ buffer.ravel()
+        buffer = np.vstack([buffer[1:], out[k]])
+    return out
+
+
+def stacked_weights(coef: np.ndarray) -> np.ndarray:
+    """Weights W of shape (d, R*d) such that ``W @ window.ravel()`` is the lag sum, where
+    ``window`` is (R, d) oldest first."""
+    return np.hstack(list(coef[::-1]))
+
+
+class VAR(Forecaster):
+    """Vector autoregression VAR(R), OLS fit (the paper's FoReCo forecaster).
+
+    Parameters
+    ----------
+    lags : int
+        History length R.
+    trend : {"c", "n"}
+        ``"c"`` fits an intercept (statsmodels' default), ``"n"`` none.
+
+    Attributes
+    ----------
+    coef_ : ndarray of shape (R, d, d)
+    intercept_ : ndarray of shape (d,)
+    """
+
+    name = "var"
+    _param_names = ("lags", "trend")
+    _state_names = ("coef_", "intercept_")
+
+    def __init__(self, lags: int = 10, trend: str = "c") -> None:
+        self.lags = lags
+        self.trend = trend
+
+    def _validate_params(self) -> None:
+        check_lags(self.lags)
+        if self.trend not in _TRENDS:
+            raise ConfigError(f"'trend' must be one of {_TRENDS}, got {self.trend!r}")
+
+    def _fit(self, y: np.ndarray) -> None:
+        self.coef_, self.intercept_ = fit_var_ols(y, self.lags, self.trend)
+        self._after_load()
+
+    def _after_load(self) -> None:
+        self._weights = stacked_weights(self.coef_)
+
+    @property
+    def spectral_radius_(self) -> float:
+        """Largest eigenvalue modulus of the companion matrix (< 1: stable)."""
+        return float(np.max(np.abs(np.linalg.eigvals(companion_matrix(self.coef_)))))
+
+    def _predict_next(self, window: np.ndarray) -> np.ndarray:
+        return self.intercept_ + self._weights @ window.ravel()

@@ -1,0 +1,22 @@
+"""Shared fixtures: small, smooth, seeded joint streams."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def smooth_stream(n: int = 3000, d: int = 6, seed: int = 0) -> np.ndarray:
+    """A smooth multi-joint stream (sums of slow sinusoids with random phases)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.02
+    freqs = rng.uniform(0.05, 0.5, size=(3, d))
+    phases = rng.uniform(0, 2 * np.pi, size=(3, d))
+    amps = rng.uniform(0.1, 0.6, size=(3, d))
+    return np.sum(amps[:, None, :] * np.sin(2 * np.pi * freqs[:, None, :] * t[None, :, None]
+                                            + phases[:, None, :]), axis=0)
+
+
+@pytest.fixture
+def stream() -> np.ndarray:
+    return smooth_stream()

@@ -1,0 +1,112 @@
+"""The one contract every registered forecaster follows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from foreco.data import Trajectory
+from foreco.errors import DataError, NotFittedError
+from foreco.forecast import (Forecaster, ForecastStream, load_forecaster, make_forecaster,
+                             registered_forecasters)
+
+from ..conftest import smooth_stream
+
+FORECASTERS = {
+    "hold": {},
+    "ma": {"lags": 4},
+    "var": {"lags": 5},
+}
+
+
+def test_every_registered_forecaster_is_in_the_contract_test():
+    assert set(registered_forecasters()) == set(FORECASTERS)
+
+
+@pytest.fixture(params=sorted(FORECASTERS))
+def model(request) -> Forecaster:
+    return make_forecaster(request.param, **FORECASTERS[request.param])
+
+
+def test_fit_returns_self(model):
+    assert model.fit(smooth_stream(800)) is model
+    assert model.n_features_ == 6
+
+
+def test_fit_accepts_a_trajectory(model):
+    y = smooth_stream(800)
+    a = model.fit(Trajectory(y, 0.02)).predict(y[:50], 3)
+    b = make_forecaster(model.name, **FORECASTERS[model.name]).fit(y).predict(y[:50], 3)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_unfitted_predict_raises_naming_the_class(model):
+    with pytest.raises(NotFittedError, match=type(model).__name__):
+        model.predict(np.zeros((10, 6)))
+
+
+def test_predict_shapes_and_determinism(model):
+    y = smooth_stream(800)
+    model.fit(y)
+    out = model.predict(y[:100], steps=7)
+    assert out.shape == (7, 6)
+    np.testing.assert_array_equal(out, model.predict(y[:100], steps=7))
+    assert np.all(np.isfinite(out))
+
+
+def test_multi_step_feeds_forecasts_back(model):
+    y = smooth_stream(800)
+    model.fit(y)
+    history = y[:100]
+    two = model.predict(history, steps=2)
+    first = model.predict(history, steps=1)[0]
+    second = model.predict(np.vstack([history, first]), steps=1)[0]
+    np.testing.assert_allclose(two[0], first, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(two[1], second, rtol=0, atol=1e-12)
+
+
+def test_save_load_round_trip(model, tmp_path):
+    y = smooth_stream(800)
+    model.fit(y)
+    path = model.save(tmp_path / "m.npz")
+    loaded = load_forecaster(path)
+    assert type(loaded) is type(model)
+    assert loaded.get_params() == model.get_params()
+    np.testing.assert_array_equal(loaded.predict(y[:60], 5), model.predict(y[:60], 5))
+    # the file holds no pickled objects
+    with np.load(path, allow_pickle=False) as archive:
+        assert "header" in archive.files
+
+
+def test_history_checks(model):
+    model.fit(smooth_stream(800))
+    with pytest.raises(DataError, match="joints"):
+        model.predict(np.zeros((20, 3)))
+    with pytest.raises(DataError, match="rows"):
+        model.predict(np.zeros((0, 6)))
+    bad = np.zeros((20, 6))
+    bad[3, 2] = np.nan
+    with pytest.raises(DataError, match="row 3, column 2"):
+        model.predict(bad)
+    with pytest.raises(ValueError, match="steps"):
+        model.predict(np.zeros((20, 6)), steps=0)
+
+
+def test_stream_matches_predict(model):
+    y = smooth_stream(800)
+    model.fit(y)
+    stream = ForecastStream(model)
+    assert not stream.ready
+    for row in y[:90]:
+        stream.push(row)
+    assert stream.ready
+    np.testing.assert_allclose(stream.forecast(4), model.predict(y[:90], 4), rtol=0, atol=1e-14)
+
+
+def test_load_rejects_foreign_files(tmp_path):
+    path = tmp_path / "x.npz"
+    np.savez(path, a=np.zeros(3))
+    with pytest.raises(DataError, match="not a foreco model"):
+        load_forecaster(path)
+    with pytest.raises(DataError, match="does not exist"):
+        load_forecaster(tmp_path / "missing.npz")
