@@ -110,3 +110,17 @@ def test_load_rejects_foreign_files(tmp_path):
         load_forecaster(path)
     with pytest.raises(DataError, match="does not exist"):
         load_forecaster(tmp_path / "missing.npz")
+
+
+def test_batch_prediction_matches_single(model):
+    y = smooth_stream(800)
+    model.fit(y)
+    lags = model.history_length
+    starts = [lags, 100, 333, 700]
+    windows = np.stack([y[s - lags:s] for s in starts])
+    batch = model.predict_batch(windows, steps=6)
+    assert batch.shape == (4, 6, 6)
+    for row, s in zip(batch, starts):
+        np.testing.assert_allclose(row, model.predict(y[:s], 6), rtol=0, atol=1e-12)
+    with pytest.raises(DataError, match="windows"):
+        model.predict_batch(windows[:, :, :3])

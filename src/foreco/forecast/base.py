@@ -110,6 +110,38 @@ class Forecaster:
         window = self._check_history(history)
         return self._predict_steps(window, int(steps))
 
+    def predict_batch(self, windows: Any, steps: int = 1) -> np.ndarray:
+        """Forecast from many histories at once (used by the accuracy experiment).
+
+        Parameters
+        ----------
+        windows : array_like of shape (N, R, d)
+            N histories of exactly ``history_length`` commands, oldest first.
+        steps : int
+
+        Returns
+        -------
+        ndarray of shape (N, steps, d)
+        """
+        check_is_fitted(self)
+        batch = np.asarray(windows, dtype=np.float64)
+        expected = (self.history_length, self.n_features_)
+        if batch.ndim != 3 or batch.shape[1:] != expected:
+            raise DataError(f"'windows' must have shape (N, {expected[0]}, {expected[1]}), "
+                            f"got {batch.shape}")
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ValueError(f"'steps' must be an int >= 1, got {steps!r}")
+        out = np.empty((batch.shape[0], int(steps), batch.shape[2]))
+        buffer = batch.copy()
+        for k in range(int(steps)):
+            out[:, k] = self._predict_next_batch(buffer)
+            buffer = np.concatenate([buffer[:, 1:], out[:, k:k + 1]], axis=1)
+        return out
+
+    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
+        """One-step forecasts for (N, R, d) windows -> (N, d); override to vectorise."""
+        return np.stack([self._predict_next(w) for w in windows])
+
     def _check_history(self, history: Any) -> np.ndarray:
         array = as_trajectory_array(history, "history", min_rows=self.history_length)
         if array.shape[1] != self.n_features_:

@@ -21,6 +21,9 @@ class Hold(Forecaster):
     def _predict_steps(self, window: np.ndarray, steps: int) -> np.ndarray:
         return np.repeat(window[-1:], steps, axis=0)
 
+    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
+        return windows[:, -1].copy()
+
 
 class MovingAverage(Forecaster):
     """Mean of the last ``lags`` commands (the paper's MA benchmark).
@@ -39,3 +42,6 @@ class MovingAverage(Forecaster):
 
     def _predict_next(self, window: np.ndarray) -> np.ndarray:
         return window.mean(axis=0)
+
+    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
+        return windows.mean(axis=1)

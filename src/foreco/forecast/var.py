@@ -185,3 +185,6 @@ class VAR(Forecaster):
 
     def _predict_next(self, window: np.ndarray) -> np.ndarray:
         return self.intercept_ + self._weights @ window.ravel()
+
+    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
+        return self.intercept_ + windows.reshape(len(windows), -1) @ self._weights.T

@@ -1,0 +1,132 @@
+"""Command line: parse -> config -> library call; no logic of its own."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from foreco.errors import ForecoError
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from foreco.config import load_toml_config
+    from foreco.experiments.demo import DemoConfig, quick_config, run_demo
+
+    config = load_toml_config(DemoConfig, args.config) if args.config else DemoConfig()
+    if args.quick:
+        config = quick_config(config)
+    if args.seed is not None:
+        config = dataclasses.replace(
+            config, data=dataclasses.replace(config.data, seed=args.seed),
+            accuracy=dataclasses.replace(config.accuracy, seed=args.seed),
+            controlled=dataclasses.replace(config.controlled, seed=args.seed))
+    if args.output_dir:
+        config = dataclasses.replace(config, output_dir=args.output_dir)
+    run_demo(config, show_progress=not args.no_progress)
+    return 0
+
+
+def _load_data(source: str):
+    """A trajectory from a file, or ``synthetic:PROFILE[:N[:SEED]]`` for the built-in data."""
+    from foreco.data import load_trajectory, synthetic_operator
+
+    if source.startswith("synthetic:"):
+        parts = source.split(":")[1:]
+        profile = parts[0] or "experienced"
+        n = int(parts[1]) if len(parts) > 1 else 187_109
+        seed = int(parts[2]) if len(parts) > 2 else 0
+        return synthetic_operator(profile=profile, n_commands=n, seed=seed)
+    loaded = load_trajectory(source)
+    return loaded
+
+
+def _data_check(args: argparse.Namespace) -> int:
+    from foreco.data import check_quality
+
+    report = check_quality(_load_data(args.file), max_lags=args.max_lags)
+    print(report.to_text())
+    return 0
+
+
+def _data_generate(args: argparse.Namespace) -> int:
+    from foreco.data import save_trajectory, synthetic_operator
+
+    traj = synthetic_operator(profile=args.profile, n_commands=args.n_commands,
+                              period_s=args.period_s, seed=args.seed)
+    path = save_trajectory(traj, args.output)
+    print(f"wrote {len(traj)} commands ({traj.duration_s:.0f} s) to {path}")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from foreco.experiments.accuracy import build_model
+
+    data = _load_data(args.data)
+    segments = data if isinstance(data, list) else [data]
+    # multi-segment logs: train on the longest segment (the others have gaps between them)
+    traj = max(segments, key=len)
+    if args.alpha < 1.0:
+        traj = traj.split(args.alpha)[0]
+    model = build_model(args.model, args.lags).fit(traj)
+    path = model.save(args.output)
+    print(f"trained {model!r} on {len(traj)} commands -> {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``foreco`` argument parser."""
+    from foreco import __version__
+
+    parser = argparse.ArgumentParser(prog="foreco", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"foreco {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser("demo", help="run the main job on the built-in data and write a report")
+    demo.add_argument("--config", type=Path, help="TOML file overriding DemoConfig fields")
+    demo.add_argument("--quick", action="store_true", help="small preset (seconds, for smoke tests)")
+    demo.add_argument("--seed", type=int, help="seed for data, origins and runs")
+    demo.add_argument("--output-dir", help="where results/<timestamp>/ goes (default: results)")
+    demo.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    demo.set_defaults(func=_demo)
+
+    data = sub.add_parser("data", help="inspect or generate trajectories").add_subparsers(
+        dest="data_command", required=True)
+    check = data.add_parser("check", help="print the quality report of a trajectory file")
+    check.add_argument("file", help="trajectory file (.csv, .npz, .npy, .parquet, Niryo log) "
+                                    "or synthetic:PROFILE[:N[:SEED]]")
+    check.add_argument("--max-lags", type=int, default=20, help="largest R for AIC/BIC (20)")
+    check.set_defaults(func=_data_check)
+    gen = data.add_parser("generate", help="write a synthetic operator to a file")
+    gen.add_argument("--profile", default="experienced", help="experienced | inexperienced")
+    gen.add_argument("--n-commands", type=int, default=187_109)
+    gen.add_argument("--period-s", type=float, default=0.02)
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("-o", "--output", required=True, help=".npz, .csv or .parquet")
+    gen.set_defaults(func=_data_generate)
+
+    train = sub.add_parser("train", help="fit a forecaster and save it to .npz")
+    train.add_argument("data", help="trajectory file or synthetic:PROFILE[:N[:SEED]]")
+    train.add_argument("--model", default="var", help="registered forecaster name (var)")
+    train.add_argument("--lags", type=int, default=20, help="history length R (20)")
+    train.add_argument("--alpha", type=float, default=1.0,
+                       help="train on this leading fraction of the data (1.0 = all)")
+    train.add_argument("-o", "--output", required=True, help="model file (.npz)")
+    train.set_defaults(func=_train)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``foreco`` command; readable errors, exit code 2 on bad input."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ForecoError, ValueError, FileNotFoundError) as exc:
+        print(f"foreco: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

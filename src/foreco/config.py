@@ -1,0 +1,67 @@
+"""Frozen configuration dataclasses and TOML loading; unknown keys raise :class:`ConfigError`."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+import typing
+from pathlib import Path
+from typing import Any, Mapping, TypeVar
+
+from foreco.errors import ConfigError
+
+C = TypeVar("C")
+
+
+def config_from_mapping(cls: type[C], values: Mapping[str, Any], where: str = "config") -> C:
+    """Build dataclass ``cls`` from ``values``; lists become tuples, unknown keys are errors."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(fields)}")
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        hint = hints.get(key)
+        if dataclasses.is_dataclass(hint) and isinstance(value, Mapping):
+            kwargs[key] = config_from_mapping(hint, value, f"{where}.{key}")
+        elif isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+
+
+def load_toml_config(cls: type[C], path: str | Path, section: str | None = None) -> C:
+    """Read ``cls`` from a TOML file (optionally from one ``[section]``)."""
+    source = Path(path)
+    try:
+        data = tomllib.loads(source.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file {str(source)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {str(source)!r} is not valid TOML: {exc}") from exc
+    if section is not None:
+        if section not in data:
+            raise ConfigError(f"config file {str(source)!r} has no [{section}] section")
+        data = data[section]
+    return config_from_mapping(cls, data, where=str(source))
+
+
+def config_to_dict(config: Any) -> Any:
+    """Plain-dict form of a config dataclass (tuples become lists), for reports and hashing."""
+    plain = dataclasses.asdict(config) if dataclasses.is_dataclass(config) else config
+    return json.loads(json.dumps(plain, default=list))
+
+
+def config_hash(config: Any) -> str:
+    """Short stable hash of a config, to name caches and tag results."""
+    blob = json.dumps(config_to_dict(config), sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:12]

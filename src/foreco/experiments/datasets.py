@@ -1,0 +1,60 @@
+"""The built-in datasets of the experiments, generated once and cached on disk."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from foreco.config import config_hash
+from foreco.data.trajectory import Trajectory
+from foreco.errors import ConfigError
+from foreco.experiments.progress import progress_bar
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Which synthetic operators to build."""
+
+    n_commands: int = 187_109
+    period_s: float = 0.02
+    seed: int = 0
+    cache_dir: str = ".cache/foreco"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_commands, int) or self.n_commands < 1000:
+            raise ConfigError(f"data.n_commands must be an int >= 1000, got {self.n_commands!r}")
+        if not self.period_s > 0:
+            raise ConfigError(f"data.period_s must be > 0, got {self.period_s!r}")
+
+
+_PROFILES = ("experienced", "inexperienced")
+
+
+def profile_seed(profile: str, seed: int) -> int:
+    """Seed of one operator: the two operators get independent streams from one config seed."""
+    child = np.random.SeedSequence(seed).spawn(len(_PROFILES))[_PROFILES.index(profile)]
+    return int(child.generate_state(1)[0])
+
+
+def operator_dataset(profile: str, config: DatasetConfig) -> Trajectory:
+    """One synthetic operator, loaded from the cache when it was built before."""
+    from foreco import __version__
+    from foreco.data import load_trajectory, save_trajectory, synthetic_operator
+
+    key = config_hash((profile, config.n_commands, config.period_s, config.seed, __version__))
+    path = Path(config.cache_dir) / f"{profile}-{config.seed}-{key}.npz"
+    if path.is_file():
+        return load_trajectory(path)
+    traj = synthetic_operator(profile=profile, n_commands=config.n_commands,
+                              period_s=config.period_s, seed=profile_seed(profile, config.seed))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_trajectory(traj, path)
+    return traj
+
+
+def operator_datasets(config: DatasetConfig, show_progress: bool = True) -> tuple[Trajectory, Trajectory]:
+    """The experienced (training) and inexperienced (test) operators."""
+    built = [operator_dataset(p, config) for p in progress_bar(_PROFILES, "data", show_progress)]
+    return built[0], built[1]

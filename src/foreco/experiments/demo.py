@@ -1,0 +1,211 @@
+"""``foreco demo``: the main job on the built-in data.
+
+1. Build (and cache) the experienced and inexperienced synthetic operators.
+2. Accuracy experiment: train on alpha of the experienced operator, test on beta of the
+   inexperienced one, every model at every R; pick the best R per model.
+3. Controlled experiment: bursts of 5, 10 and 25 losses in 30 s runs of the inexperienced
+   operator; Hold vs MovingAverage vs VAR at their best R.
+4. Write ``results/<timestamp>/report.md`` with tables, figures (PNG), the config, seed and
+   package version, plus ``results.json`` with every number; print the summary table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from foreco.config import config_hash, config_to_dict
+from foreco.errors import ConfigError
+from foreco.experiments.accuracy import (AccuracyConfig, AccuracyResult, accuracy_table,
+                                         build_model, run_accuracy)
+from foreco.experiments.controlled import (ControlledConfig, ControlledResult, run_controlled,
+                                           summarise_controlled, worst_run)
+from foreco.experiments.datasets import DatasetConfig, operator_datasets
+from foreco.experiments.report import atomic_write_text, markdown_table
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Everything the demo does; ``foreco demo --config FILE.toml`` overrides any field."""
+
+    data: DatasetConfig = field(default_factory=DatasetConfig)
+    accuracy: AccuracyConfig = field(default_factory=AccuracyConfig)
+    controlled: ControlledConfig = field(default_factory=ControlledConfig)
+    policies: tuple[str, ...] = ("hold", "ma", "var")
+    robot: str = "niryo_one"
+    output_dir: str = "results"
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        missing = [p for p in self.policies if p not in self.accuracy.models]
+        if missing:
+            raise ConfigError(f"policies {missing} must also be in accuracy.models "
+                              f"{list(self.accuracy.models)} (their best R comes from there)")
+
+
+def quick_config(base: DemoConfig = DemoConfig()) -> DemoConfig:
+    """A small preset for smoke tests: short streams, few lags and runs."""
+    return dataclasses.replace(
+        base,
+        data=dataclasses.replace(base.data, n_commands=12_000),
+        accuracy=dataclasses.replace(base.accuracy, lags=(1, 2, 5, 10), n_origins=500,
+                                     max_horizon=25),
+        controlled=dataclasses.replace(base.controlled, runs=4),
+    )
+
+
+def provenance(config: Any) -> dict[str, Any]:
+    """Config, seed, hash and versions that produced a result."""
+    from foreco import __version__
+    import numpy
+
+    return {
+        "foreco_version": __version__,
+        "numpy_version": numpy.__version__,
+        "python": platform.python_version(),
+        "config_hash": config_hash(config),
+        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "config": config_to_dict(config),
+    }
+
+
+def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
+             out=sys.stdout) -> Path:
+    """Run the demo and return the path of ``report.md``."""
+    from foreco.robot import load_robot
+
+    started = time.perf_counter()
+    robot = load_robot(config.robot)
+    experienced, inexperienced = operator_datasets(config.data, show_progress)
+    train = experienced.split(config.accuracy.alpha)[0]
+    test = inexperienced.split(1.0 - config.accuracy.beta)[1]
+    accuracy = run_accuracy(train, test, robot.forward_kinematics, config.accuracy, show_progress)
+    policies = {name: build_model(name, accuracy.best_lags[name]).fit(train)
+                for name in config.policies}
+    controlled = run_controlled(inexperienced, policies, robot.forward_kinematics,
+                                config.controlled, show_progress)
+    run_dir = _new_run_dir(Path(config.output_dir))
+    meta = provenance(config)
+    figures = _figures(run_dir, config, accuracy, controlled, inexperienced, policies, robot,
+                       meta) if config.figures else {}
+    summary = summarise_controlled(controlled.rows)
+    elapsed = time.perf_counter() - started
+    report = _report_text(config, meta, accuracy, summary, figures, elapsed,
+                          len(experienced), len(inexperienced))
+    _write_json(run_dir / "results.json", meta, accuracy, controlled, summary)
+    path = atomic_write_text(run_dir / "report.md", report)
+    print(_summary_text(summary, accuracy), file=out)
+    print(f"report: {path}  ({elapsed:.1f} s)", file=out)
+    return path
+
+
+def _new_run_dir(root: Path) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = root / stamp
+    suffix = 1
+    while run_dir.exists():
+        run_dir = root / f"{stamp}-{suffix}"
+        suffix += 1
+    run_dir.mkdir(parents=True)
+    return run_dir
+
+
+def _figures(run_dir: Path, config: DemoConfig, accuracy: AccuracyResult,
+             controlled: ControlledResult, inexperienced, policies, robot,
+             meta: dict[str, Any]) -> dict[str, str]:
+    from foreco.experiments import plots
+
+    caption = f"foreco {meta['foreco_version']}, seed {config.data.seed}, config {meta['config_hash']}"
+    summary = summarise_controlled(controlled.rows)
+    longest = max(config.controlled.burst_lengths)
+    shown = {k: v for k, v in policies.items() if k in ("hold", "var")} or policies
+    figures = {
+        "accuracy": plots.plot_accuracy(accuracy, run_dir / "accuracy.png", caption),
+        "controlled": plots.plot_controlled(summary, run_dir / "controlled.png", caption),
+        "burst": plots.plot_burst_trajectory(
+            inexperienced, worst_run(controlled, longest), shown, robot.forward_kinematics,
+            run_dir / f"burst_{longest}.png", caption=caption),
+    }
+    return {k: v.name for k, v in figures.items()}
+
+
+def _ratio_rows(summary: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for k in sorted({r["burst_len"] for r in summary}):
+        by_policy = {r["policy"]: r["rmse_mm_mean"] for r in summary if r["burst_len"] == k}
+        row: dict[str, Any] = {"burst_len": k, **{f"{p} mm": v for p, v in by_policy.items()}}
+        if "hold" in by_policy and "var" in by_policy and by_policy["var"] > 0:
+            row["hold/var"] = by_policy["hold"] / by_policy["var"]
+        rows.append(row)
+    return rows
+
+
+def _summary_text(summary: list[dict[str, Any]], accuracy: AccuracyResult) -> str:
+    lines = ["Controlled losses: mean end-effector RMSE per 30 s run [mm]",
+             markdown_table(_ratio_rows(summary), digits=3),
+             "Forecast accuracy at each model's best R (end effector, mm)",
+             markdown_table(accuracy_table(accuracy), digits=4)]
+    return "\n".join(lines)
+
+
+def _report_text(config: DemoConfig, meta: dict[str, Any], accuracy: AccuracyResult,
+                 summary: list[dict[str, Any]], figures: dict[str, str], elapsed: float,
+                 n_exp: int, n_inexp: int) -> str:
+    a, c = config.accuracy, config.controlled
+    parts = [
+        "# foreco demo report\n",
+        f"foreco {meta['foreco_version']} · numpy {meta['numpy_version']} · Python "
+        f"{meta['python']} · config hash `{meta['config_hash']}` · seed {config.data.seed} · "
+        f"{meta['created_utc']} · {elapsed:.1f} s\n",
+        "## Data\n",
+        f"Synthetic operators (built-in default data): experienced {n_exp} and inexperienced "
+        f"{n_inexp} commands at {config.data.period_s * 1e3:.0f} ms, seed {config.data.seed}. "
+        f"Training: the first {a.alpha:.0%} of the experienced operator; accuracy test: the last "
+        f"{a.beta:.0%} of the inexperienced operator.\n",
+        "## Controlled losses\n",
+        f"{c.runs} runs of {c.run_duration_s:.0f} s per burst length, {c.bursts_per_run} bursts "
+        f"of exactly K consecutive lost commands per run, random windows of the whole "
+        f"inexperienced stream; every policy sees the same runs. Deadline: "
+        f"{'one period' if c.deadline_s is None else f'{c.deadline_s * 1e3:.1f} ms'}.\n",
+        "Mean end-effector RMSE per run [mm]:\n",
+        markdown_table(_ratio_rows(summary), digits=3),
+        "\nAll statistics per burst length and policy:\n",
+        markdown_table(summary, digits=3),
+    ]
+    if "controlled" in figures:
+        parts += [f"\n![controlled]({figures['controlled']})\n",
+                  f"![burst]({figures['burst']})\n",
+                  "The trajectory figure shows the run and burst with the largest Hold "
+                  "deviation among the longest-burst runs.\n"]
+    parts += [
+        "## Forecast accuracy\n",
+        f"{len(a.lags)} values of R ({min(a.lags)}..{max(a.lags)}), windows 1..{a.max_horizon}, "
+        f"{a.n_origins} random origins; RMSE over all commands of the window; best R = lowest "
+        "mean end-effector RMSE over the windows.\n",
+        markdown_table(accuracy_table(accuracy), digits=4),
+    ]
+    if "accuracy" in figures:
+        parts.append(f"\n![accuracy]({figures['accuracy']})\n")
+    parts += ["## Config\n", "```json", json.dumps(meta["config"], indent=2), "```\n"]
+    return "\n".join(parts)
+
+
+def _write_json(path: Path, meta: dict[str, Any], accuracy: AccuracyResult,
+                controlled: ControlledResult, summary: list[dict[str, Any]]) -> None:
+    payload = {
+        **meta,
+        "accuracy": {
+            "best_lags": accuracy.best_lags,
+            "rmse_mm": {f"{m}|R={r}": v.tolist() for (m, r), v in accuracy.rmse_mm.items()},
+            "rmse_rad": {f"{m}|R={r}": v.tolist() for (m, r), v in accuracy.rmse_rad.items()},
+        },
+        "controlled": {"summary": summary, "rows": controlled.rows},
+    }
+    atomic_write_text(path, json.dumps(payload, indent=1))

@@ -1,0 +1,122 @@
+"""Figures of the experiments (matplotlib, imported lazily, Agg backend, PNG out)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from foreco.data.trajectory import Trajectory
+from foreco.experiments.accuracy import AccuracyResult
+from foreco.experiments.controlled import ControlledRun
+from foreco.experiments.report import atomic_write_bytes
+from foreco.forecast.base import Forecaster
+from foreco.recovery.core import simulate
+
+_COLOURS = {"ideal": "black", "hold": "tab:red", "ma": "tab:orange", "var": "tab:blue"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=130, bbox_inches="tight")
+    atomic_write_bytes(path, buffer.getvalue())
+    _pyplot().close(fig)
+    return path
+
+
+def plot_accuracy(result: AccuracyResult, path: Path, caption: str = "") -> Path:
+    """RMSE (mm and rad) against the forecasting window, each model at its best R."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, unit, label in ((axes[0], "mm", "end-effector RMSE [mm]"),
+                            (axes[1], "rad", "joint RMSE [rad]")):
+        for model in result.config.models:
+            curve = result.best_curve(model, unit)
+            ax.plot(np.arange(1, curve.size + 1), curve, marker="o", ms=3,
+                    color=_COLOURS.get(model), label=f"{model} (R={result.best_lags[model]})")
+        ax.set_xlabel("forecasting window [commands of 20 ms]")
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("Forecast accuracy for different forecasting windows" + (f"\n{caption}" if caption else ""),
+                 fontsize=9)
+    return _save(fig, path)
+
+
+def plot_controlled(summary: list[dict[str, Any]], path: Path, caption: str = "") -> Path:
+    """Mean end-effector RMSE per burst length and policy (bars, log scale, p95 whiskers)."""
+    plt = _pyplot()
+    bursts = sorted({r["burst_len"] for r in summary})
+    policies = list(dict.fromkeys(r["policy"] for r in summary))
+    width = 0.8 / len(policies)
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for j, policy in enumerate(policies):
+        rows = [next(r for r in summary if r["burst_len"] == k and r["policy"] == policy)
+                for k in bursts]
+        means = np.array([r["rmse_mm_mean"] for r in rows])
+        p95 = np.array([r["rmse_mm_p95"] for r in rows])
+        x = np.arange(len(bursts)) + (j - (len(policies) - 1) / 2) * width
+        ax.bar(x, means, width, color=_COLOURS.get(policy), label=policy)
+        ax.errorbar(x, means, yerr=[np.zeros_like(means), np.maximum(p95 - means, 0)],
+                    fmt="none", ecolor="grey", capsize=3)
+        for xi, m in zip(x, means):
+            ax.annotate(f"{m:.2f}", (xi, m), ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(np.arange(len(bursts)), [f"{k} consecutive losses" for k in bursts])
+    ax.set_yscale("log")
+    ax.set_ylabel("end-effector RMSE per 30 s run [mm]")
+    ax.legend()
+    ax.set_title("Controlled losses: mean RMSE (whisker: p95)" + (f"\n{caption}" if caption else ""),
+                 fontsize=9)
+    return _save(fig, path)
+
+
+def plot_burst_trajectory(test: Trajectory, plan: ControlledRun, policies: dict[str, Forecaster],
+                          forward_kinematics: Callable[[np.ndarray], np.ndarray], path: Path,
+                          context_s: float = 1.0, caption: str = "") -> Path:
+    """End-effector x, y, z around the burst of ``plan`` where Hold deviates most."""
+    plt = _pyplot()
+    n = plan.delays_s.size
+    ideal_q = test.q[plan.start:plan.start + n]
+    ideal = forward_kinematics(ideal_q) * 1e3
+    paths = {name: forward_kinematics(simulate(ideal_q, plan.delays_s, model, test.period_s)) * 1e3
+             for name, model in policies.items()}
+    lost = np.isinf(plan.delays_s)
+    reference = paths.get("hold", next(iter(paths.values())))
+    worst = int(np.argmax(np.linalg.norm(reference - ideal, axis=1) * lost))
+    start = worst
+    while start > 0 and lost[start - 1]:
+        start -= 1
+    end = start
+    while end < n and lost[end]:
+        end += 1
+    pad = int(round(context_s / test.period_s))
+    lo, hi = max(0, start - pad), min(n, end + 2 * pad)
+    t = (np.arange(lo, hi) + plan.start) * test.period_s
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for k, axis in enumerate("xyz"):
+        ax = axes[k]
+        ax.plot(t, ideal[lo:hi, k], color="black", lw=2.2, label="ideal (no loss)")
+        for name, xyz in paths.items():
+            ax.plot(t, xyz[lo:hi, k], color=_COLOURS.get(name), lw=1.3, label=name)
+        ax.axvspan((plan.start + start) * test.period_s, (plan.start + end) * test.period_s,
+                   color="grey", alpha=0.2, label=f"{end - start} lost commands")
+        ax.set_ylabel(f"{axis} [mm]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("time in the inexperienced operator's stream [s]")
+    fig.suptitle("End-effector trajectory around a burst of lost commands"
+                 + (f"\n{caption}" if caption else ""), fontsize=9)
+    return _save(fig, path)

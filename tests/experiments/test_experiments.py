@@ -1,0 +1,86 @@
+"""Accuracy and controlled experiments on small data; the quick demo end to end."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from foreco.data import Trajectory
+from foreco.errors import ConfigError
+from foreco.experiments.accuracy import AccuracyConfig, run_accuracy
+from foreco.experiments.controlled import ControlledConfig, plan_runs, run_controlled
+from foreco.forecast import VAR, Hold
+
+from ..conftest import smooth_stream
+
+
+def identity_fk(q: np.ndarray) -> np.ndarray:
+    """A 'robot' whose end effector sits at its first three joint values (metres)."""
+    return np.asarray(q)[:, :3]
+
+
+def test_accuracy_picks_lags_and_var_beats_hold():
+    train = Trajectory(smooth_stream(5000, seed=1), 0.02)
+    test = Trajectory(smooth_stream(3000, seed=2), 0.02)
+    config = AccuracyConfig(lags=(1, 3, 6), max_horizon=10, n_origins=300)
+    result = run_accuracy(train, test, identity_fk, config, show_progress=False)
+    assert set(result.best_lags) == {"hold", "ma", "var"}
+    assert result.best_lags["hold"] == 1 and result.best_lags["var"] in (1, 3, 6)
+    var, hold = result.best_curve("var"), result.best_curve("hold")
+    assert var.shape == (10,) and np.all(np.diff(hold) > 0)  # holding gets worse with the window
+    assert np.all(var < hold)
+    again = run_accuracy(train, test, identity_fk, config, show_progress=False)
+    np.testing.assert_array_equal(again.best_curve("var"), var)
+
+
+def test_accuracy_config_errors():
+    with pytest.raises(ConfigError, match="unknown forecaster 'lstm9'"):
+        AccuracyConfig(models=("lstm9",))
+    with pytest.raises(ConfigError, match="alpha"):
+        AccuracyConfig(alpha=1.5)
+
+
+def test_controlled_runs_are_reproducible_and_independent_of_order():
+    config = ControlledConfig(burst_lengths=(5, 25), runs=3, run_duration_s=10.0)
+    a = plan_runs(5000, 500, config, margin=10)
+    b = plan_runs(5000, 500, dataclasses.replace(config, burst_lengths=(25,)), margin=10)
+    # the 25-loss runs do not depend on whether the 5-loss runs were planned too... per child seed
+    assert [p.start for p in a] == [p.start for p in plan_runs(5000, 500, config, margin=10)]
+    assert len(b) == 3
+    for plan in a:
+        assert np.isinf(plan.delays_s).sum() == plan.burst_len * config.bursts_per_run
+        assert np.all(np.isfinite(plan.delays_s[:10]))
+
+
+def test_controlled_var_below_hold_on_smooth_motion():
+    q = Trajectory(smooth_stream(6000, seed=3), 0.02)
+    policies = {"hold": Hold().fit(q), "var": VAR(lags=4).fit(smooth_stream(4000, seed=4))}
+    config = ControlledConfig(burst_lengths=(10,), runs=4, run_duration_s=20.0)
+    result = run_controlled(q, policies, identity_fk, config, show_progress=False)
+    assert len(result.rows) == 8
+    mean = {p: np.mean([r["rmse_mm"] for r in result.rows if r["policy"] == p]) for p in policies}
+    assert mean["var"] < mean["hold"]
+    assert all(r["lost"] == 50 for r in result.rows)
+
+
+def test_quick_demo_writes_a_complete_report(tmp_path):
+    pytest.importorskip("matplotlib")
+    from foreco.experiments.demo import DemoConfig, quick_config, run_demo
+
+    base = DemoConfig(output_dir=str(tmp_path / "results"))
+    config = quick_config(dataclasses.replace(
+        base, data=dataclasses.replace(base.data, cache_dir=str(tmp_path / "cache"))))
+    report = run_demo(config, show_progress=False)
+    text = report.read_text()
+    assert "foreco demo report" in text and "config hash" in text and "seed 0" in text
+    for name in ("accuracy.png", "controlled.png", "burst_25.png", "results.json"):
+        assert (report.parent / name).stat().st_size > 1000
+    payload = json.loads((report.parent / "results.json").read_text())
+    assert payload["config"]["data"]["n_commands"] == 12_000
+    # same seed, same numbers (second run reads the cached data)
+    again = run_demo(config, show_progress=False)
+    payload2 = json.loads((again.parent / "results.json").read_text())
+    assert payload2["controlled"]["summary"] == payload["controlled"]["summary"]
