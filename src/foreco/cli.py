@@ -123,6 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # output piped into `head` and closed early
+        return 0
     except (ForecoError, ValueError, FileNotFoundError) as exc:
         print(f"foreco: error: {exc}", file=sys.stderr)
         return 2

@@ -31,6 +31,24 @@ def test_bursts_have_exactly_k_losses(n, k, b, seed):
     assert np.all(delays[np.isfinite(delays)] == 0.0)
 
 
+@settings(max_examples=40, deadline=None)
+@given(k=st.integers(1, 10), b=st.integers(1, 6), g=st.integers(1, 30), seed=st.integers(0, 2**31))
+def test_bursts_keep_the_minimum_gap(k, b, g, seed):
+    n = b * (k + g) + 40
+    lost = np.isinf(burst_losses(n, k, b, np.random.default_rng(seed), min_gap=g))
+    padded = np.concatenate([[False], lost, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    starts, ends = edges[::2], edges[1::2]
+    assert len(starts) == b
+    assert np.all(starts[1:] - ends[:-1] >= g) and n - ends[-1] >= g
+
+
+def test_bursts_fill_the_tightest_layout_exactly():
+    # with no free slot the only placement is burst, gap, burst, gap, ...
+    lost = np.isinf(burst_losses(3 * (4 + 2), 4, 3, np.random.default_rng(0), min_gap=2))
+    np.testing.assert_array_equal(lost, np.tile([True] * 4 + [False] * 2, 3))
+
+
 def test_burst_margin_and_determinism():
     a = burst_losses(1000, 25, 10, np.random.default_rng(3), margin=100)
     b = burst_losses(1000, 25, 10, np.random.default_rng(3), margin=100)

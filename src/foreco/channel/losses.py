@@ -50,12 +50,13 @@ def independent_losses(n_commands: int, p_loss: float, rng: np.random.Generator,
 
 
 def burst_losses(n_commands: int, burst_len: int, n_bursts: int, rng: np.random.Generator,
-                 delay_s: float = 0.0, margin: int = 0) -> np.ndarray:
+                 delay_s: float = 0.0, margin: int = 0, min_gap: int = 1) -> np.ndarray:
     """``n_bursts`` bursts of exactly ``burst_len`` consecutive losses at random positions.
 
-    Bursts never touch each other (at least one delivered command between two bursts), so each
-    run of losses has exactly ``burst_len`` commands. ``margin`` keeps the first ``margin``
-    commands delivered (e.g. so a forecaster has its R commands of history).
+    Every burst is followed by at least ``min_gap`` delivered commands (>= 1, so bursts never
+    touch and each run of losses has exactly ``burst_len`` commands). ``margin`` keeps the first
+    ``margin`` commands delivered (e.g. so a forecaster has its R commands of history).
+    Positions are uniform over all placements that satisfy these constraints.
 
     Returns
     -------
@@ -65,17 +66,18 @@ def burst_losses(n_commands: int, burst_len: int, n_bursts: int, rng: np.random.
     k = _check_count(burst_len, "burst_len", 1)
     b = _check_count(n_bursts, "n_bursts")
     m = _check_count(margin, "margin")
+    g = _check_count(min_gap, "min_gap", 1)
     rng = _check_rng(rng)
-    # each burst occupies k slots plus one delivered separator after it
-    free = n - m - b * (k + 1)
+    # each burst occupies k slots plus g delivered separators after it
+    free = n - m - b * (k + g)
     if free < 0:
         raise ConfigError(
-            f"{b} bursts of {k} losses (plus separators and margin {m}) need "
-            f"{m + b * (k + 1)} commands, got n_commands={n}"
+            f"{b} bursts of {k} losses (plus {g} separator(s) each and margin {m}) need "
+            f"{m + b * (k + g)} commands, got n_commands={n}"
         )
-    # stars and bars: choose where the b bursts sit among the free slots
+    # stars and bars: choose where the b blocks sit among the free slots
     offsets = np.sort(rng.choice(free + b, size=b, replace=False)) if b else np.array([], int)
-    starts = m + offsets + np.arange(b) * k
+    starts = m + offsets + np.arange(b) * (k + g - 1)
     lost = np.zeros(n, dtype=bool)
     for start in starts:
         lost[start:start + k] = True

@@ -32,6 +32,7 @@ class ControlledConfig:
     runs: int = 40
     run_duration_s: float = 30.0
     bursts_per_run: int = 5
+    min_gap: int = 1  # delivered commands after each burst (1: bursts only never touch)
     seed: int = 0
     deadline_s: float | None = None  # None: one period (the paper's tau = 0)
 
@@ -44,6 +45,8 @@ class ControlledConfig:
             raise ConfigError(f"controlled.runs must be an int >= 1, got {self.runs!r}")
         if not self.run_duration_s > 0:
             raise ConfigError(f"controlled.run_duration_s must be > 0, got {self.run_duration_s!r}")
+        if not isinstance(self.min_gap, int) or self.min_gap < 1:
+            raise ConfigError(f"controlled.min_gap must be an int >= 1, got {self.min_gap!r}")
         if not isinstance(self.bursts_per_run, int) or self.bursts_per_run < 1:
             raise ConfigError(f"controlled.bursts_per_run must be an int >= 1, "
                               f"got {self.bursts_per_run!r}")
@@ -70,7 +73,8 @@ def plan_runs(n_commands: int, n_run: int, config: ControlledConfig, margin: int
         for r in range(config.runs):
             rng = np.random.default_rng(children[b * config.runs + r])
             start = int(rng.integers(0, n_commands - n_run + 1))
-            delays = burst_losses(n_run, k, config.bursts_per_run, rng, margin=margin)
+            delays = burst_losses(n_run, k, config.bursts_per_run, rng, margin=margin,
+                                  min_gap=config.min_gap)
             runs.append(ControlledRun(k, r, start, delays))
     return runs
 
