@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from foreco.data import (
+    check_quality,
     Trajectory,
     load_array,
     load_csv,
@@ -304,3 +305,189 @@ def test_niryo_rejections(tmp_path):
         load_niryo_log(path)
     with pytest.raises(ConfigError, match="max_gap_periods"):
         load_niryo_log(path, max_gap_periods=0)
+
+
+# -- load_trajectory: Niryo logs and joint counts -------------------------------------------
+def test_load_trajectory_sends_niryo_logs_to_the_niryo_loader(tmp_path):
+    path, q = niryo_log(tmp_path)
+    segments = load_trajectory(path)
+    assert isinstance(segments, list) and [len(s) for s in segments] == [40, 50, 40]
+    expected = load_niryo_log(path)
+    for got, want in zip(segments, expected):
+        np.testing.assert_array_equal(got.q, want.q)
+        assert got.metadata["format"] == "niryo_log"
+    # the Niryo loader's own keywords pass through
+    assert len(load_trajectory(path, max_gap_periods=100)) == 1
+    assert load_trajectory(path, period_s=0.02)[0].period_s == 0.02
+    assert len(load_trajectory(path, n_joints=6)) == 3
+    with pytest.raises(DataError, match=r"niryo\.csv: expected 5 joint columns, but a Niryo One log has 6"):
+        load_trajectory(path, n_joints=5)
+
+
+def test_niryo_sniffing_skips_blank_lines_and_respects_csv_keywords(tmp_path):
+    path, _ = niryo_log(tmp_path)
+    write(path, "\n\n" + path.read_text())
+    assert len(load_trajectory(path)) == 3
+    # asking for load_csv's columns explicitly reads the log as one generic stream
+    joints = [f"joint_{k}" for k in range(1, 7)]
+    one = load_trajectory(path, time_column="timestamp", time_unit="ns", joint_columns=joints)
+    assert isinstance(one, Trajectory) and one.joint_names == tuple(joints)
+    assert one.metadata["gaps"] == 2
+
+
+def test_generic_csv_with_a_timestamp_column_still_goes_to_load_csv(tmp_path):
+    path = write(tmp_path / "ts.csv", "timestamp,a,b\n0,1,2\n1,1,2\n")
+    with pytest.raises(DataError, match=r"ts\.csv: missing column 'time'"):
+        load_trajectory(path)
+    assert len(load_trajectory(path, time_column="timestamp")) == 2
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".parquet", ".csv"])
+def test_load_trajectory_checks_the_joint_count(tmp_path, traj, suffix):
+    path = save_trajectory(traj, tmp_path / f"stream{suffix}")
+    assert load_trajectory(path, n_joints=6).n_joints == 6
+    with pytest.raises(DataError, match=rf"stream\{suffix}: expected 3 joint columns, found 6"):
+        load_trajectory(path, n_joints=3)
+    with pytest.raises(ConfigError, match="'n_joints' must be an int >= 1 or None, got 0"):
+        load_trajectory(path, n_joints=0)
+
+
+def test_load_array_npy_checks_the_joint_count(tmp_path, traj):
+    path = tmp_path / "q.npy"
+    np.save(path, traj.q)
+    assert load_array(path, period_s=0.02, n_joints=6).n_joints == 6
+    with pytest.raises(DataError, match=r"q\.npy: expected 7 joint columns, found 6 \('q' has shape \(600, 6\)\)"):
+        load_array(path, period_s=0.02, n_joints=7)
+
+
+# -- gaps in generic files ------------------------------------------------------------------
+def gap_rows(gap_s: float = 3.0, before: int = 50, after: int = 30, period: float = 0.02) -> list[str]:
+    times = np.concatenate([np.arange(before) * period,
+                            (before - 1) * period + gap_s + np.arange(after) * period])
+    return [f"{t:.6f},{np.sin(t):.6f},{np.cos(t):.6f}" for t in times]
+
+
+def test_csv_gap_is_recorded_not_silently_bridged(tmp_path):
+    path = simple_csv(tmp_path, gap_rows())
+    traj = load_csv(path)
+    assert isinstance(traj, Trajectory) and traj.period_s == 0.02
+    meta = traj.metadata
+    assert meta["gaps"] == 1 and meta["gap_rows"] == [51]
+    assert meta["longest_gap_s"] == pytest.approx(3.0) and meta["total_gap_s"] == pytest.approx(3.0)
+    assert meta["gaps_interpolated"] is True and meta["max_gap_periods"] == 5.0
+    assert len(traj) == 50 + 149 + 30                 # the 3 s are filled by interpolation ...
+    report = check_quality(traj, max_lags=2)            # ... and the quality check says so
+    assert report.n_gaps == 1 and report.longest_gap_s == pytest.approx(3.0)
+    assert report.total_gap_s == pytest.approx(3.0)
+    text = report.to_text()
+    assert "gaps             1 (longest 3 s" in text
+    assert any("bridged by interpolation" in note and "split_gaps=True" in note for note in report.notes)
+    # a threshold above the gap treats it as ordinary (non-uniform) sampling
+    assert load_csv(path, max_gap_periods=200).metadata["gaps"] == 0
+
+
+def test_csv_without_gaps_records_none(tmp_path):
+    traj = load_csv(simple_csv(tmp_path, gap_rows(gap_s=0.02)))
+    assert traj.metadata["gaps"] == 0 and traj.metadata["gap_rows"] == []
+    assert "gaps_interpolated" not in traj.metadata
+    assert "resampled_to_median_period" not in traj.metadata
+    assert check_quality(traj, max_lags=2).n_gaps == 0
+
+
+def test_csv_split_gaps_returns_segments(tmp_path):
+    rows = gap_rows()
+    path = simple_csv(tmp_path, rows)
+    segments = load_csv(path, split_gaps=True)
+    assert isinstance(segments, list) and [len(s) for s in segments] == [50, 30]
+    assert [s.metadata["gap_before_s"] for s in segments] == pytest.approx([0.0, 3.0])
+    assert [s.metadata["first_row"] for s in segments] == [1, 51]
+    assert segments[1].metadata["start_time_s"] == pytest.approx(0.98 + 3.0)
+    assert all(s.period_s == 0.02 for s in segments)
+    values = np.array([[float(v) for v in r.split(",")[1:]] for r in rows])
+    np.testing.assert_array_equal(np.vstack([s.q for s in segments]), values)
+    report = check_quality(segments, max_lags=2)
+    assert report.n_gaps == 1 and report.n_segments == 2 and report.n_commands == 80
+    assert not any("interpolation" in note for note in report.notes)
+    assert len(load_csv(simple_csv(tmp_path, gap_rows(gap_s=0.02)), split_gaps=True)) == 1
+
+
+def test_parquet_gaps_and_saved_gap_records(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    times = np.concatenate([np.arange(20) * 0.1, 1.9 + 2.0 + np.arange(10) * 0.1])
+    pq.write_table(pa.table({"time": times, "x": np.arange(30.0)}), tmp_path / "g.parquet")
+    traj = load_parquet(tmp_path / "g.parquet")
+    assert traj.metadata["gaps"] == 1 and traj.metadata["longest_gap_s"] == pytest.approx(2.0)
+    assert [len(s) for s in load_parquet(tmp_path / "g.parquet", split_gaps=True)] == [20, 10]
+    # the record survives saving the bridged stream and loading it again
+    for suffix in (".npz", ".parquet"):
+        back = load_trajectory(save_trajectory(traj, tmp_path / f"again{suffix}"))
+        assert back.metadata["gaps"] == 1 and back.metadata["gap_rows"] == [21]
+        assert check_quality(back, max_lags=1).n_gaps == 1
+
+
+@pytest.mark.parametrize("kwargs, pattern", [
+    ({"max_gap_periods": 0}, "'max_gap_periods' must be a finite number > 0, got 0"),
+    ({"max_gap_periods": float("nan")}, "'max_gap_periods'.*got nan"),
+    ({"max_gap_periods": "x"}, "'max_gap_periods'.*got 'x'"),
+    ({"split_gaps": "yes"}, "'split_gaps' must be True or False, got 'yes'"),
+])
+def test_gap_argument_rejections(tmp_path, kwargs, pattern):
+    path = simple_csv(tmp_path, gap_rows())
+    with pytest.raises(ConfigError, match=pattern):
+        load_csv(path, **kwargs)
+
+
+# -- messages and saving --------------------------------------------------------------------
+@pytest.mark.parametrize("cell, shown", [("nan", "nan"), ("inf", "inf"), ("-inf", "-inf")])
+def test_messages_show_plain_numbers(tmp_path, cell, shown):
+    with pytest.raises(DataError, match=rf"column 'a': value {shown} is not finite$") as caught:
+        load_csv(simple_csv(tmp_path, ["0,1,2", f"0.02,{cell},2"]))
+    assert "np." not in str(caught.value)
+    q = np.zeros((3, 2))
+    q[1, 0] = float(cell)
+    np.savez(tmp_path / "bad.npz", q=q, period_s=0.02)
+    with pytest.raises(DataError, match=rf"row 2, column 1 of 'q' is {shown} \(not finite\)") as caught:
+        load_array(tmp_path / "bad.npz")
+    assert "np." not in str(caught.value)
+
+
+def test_time_message_shows_plain_integers(tmp_path):
+    path = write(tmp_path / "ns.csv", "time,a\n0,1\n20,1\n20,1\n")
+    with pytest.raises(DataError, match=r"time 20 is not after the previous row's 20 ") as caught:
+        load_csv(path, time_unit="ns")
+    assert "np." not in str(caught.value)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".parquet", ".csv"])
+def test_save_creates_folders_with_usual_permissions(tmp_path, traj, suffix):
+    path = save_trajectory(traj, tmp_path / "a" / "b" / f"stream{suffix}")
+    assert path.is_file()
+    mask = os.umask(0)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
+    assert len(load_trajectory(path)) == len(traj)
+    assert os.listdir(path.parent) == [path.name]
+
+
+def test_save_under_a_file_is_rejected(tmp_path, traj):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(DataError, match=r"file exists and is not a folder"):
+        save_trajectory(traj, tmp_path / "file" / "stream.npz")
+
+
+def test_failed_parquet_write_keeps_the_old_file(tmp_path, traj, monkeypatch):
+    import pyarrow.parquet as pq
+
+    path = save_trajectory(traj.head(10), tmp_path / "stream.parquet")
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(pq, "write_table", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_trajectory(traj.head(30), path)
+    monkeypatch.undo()
+    assert len(load_parquet(path)) == 10
+    assert sorted(os.listdir(tmp_path)) == ["stream.parquet"]

@@ -7,7 +7,15 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from foreco.data import NIRYO_ONE_LIMITS, PROFILES, OperatorProfile, Trajectory, synthetic_operator
-from foreco.data.synthetic import _track_chunks, profile_with, track_reference
+from foreco.data import synthetic as synthetic_module
+from foreco.data.synthetic import (
+    GENERATOR_VERSION,
+    _LIMIT_MARGIN_RAD,
+    _operator_setpoint,
+    _track_chunks,
+    profile_with,
+    track_reference,
+)
 from foreco.errors import ConfigError
 
 LOWER, UPPER = NIRYO_ONE_LIMITS
@@ -39,17 +47,40 @@ def test_shape_gripper_and_metadata():
     meta = traj.metadata
     assert meta["profile"] == "experienced" and meta["seed"] == 3
     assert meta["n_commands"] == 5000 and meta["period_s"] == DT
-    assert meta["generator"].startswith("synthetic_operator/")
+    assert meta["generator"] == GENERATOR_VERSION == "synthetic_operator/2"
 
 
-def test_full_length_smoke():
-    for name in PROFILES:
-        traj = synthetic_operator(name)
+@pytest.fixture(scope="module")
+def full_streams() -> dict[str, Trajectory]:
+    """Both operators at the paper's length (187,109 commands), seed 0."""
+    return {name: synthetic_operator(name, seed=0) for name in PROFILES}
+
+
+def test_full_length_smoke(full_streams):
+    for traj in full_streams.values():
         assert len(traj) == 187_109
         assert np.all(traj.q >= LOWER) and np.all(traj.q <= UPPER)
         check_smooth(traj, 1.0, 2.0)
         cycle_s = traj.duration_s / traj.metadata["n_cycles"]
         assert 15.0 < cycle_s < 80.0
+
+
+@pytest.mark.parametrize("name", sorted(PROFILES))
+def test_wrist_joints_5_and_6_barely_move(full_streams, name):
+    """As in the real Niryo One log: the reach is done with joints 1-3, joints 5 and 6 barely move."""
+    traj = full_streams[name]
+    travel = np.abs(np.diff(traj.q, axis=0)).sum(axis=0)
+    share = travel / travel.sum()
+    assert share[4] + share[5] < 0.05
+    assert share[:3].sum() > 0.9
+    assert share[3] < 0.05                                # joint 4: occasional adjustments only
+    # each of joints 5 and 6 is away from home only now and then, and never far
+    home = traj.q[0]
+    away = np.abs(traj.q - home) > 1e-9
+    assert np.all(away[:, 4:].mean(axis=0) < 0.3)
+    offset = traj.metadata["offset_rad"]
+    most_steps = 2 + PROFILES[name].overshoot_max_steps    # a two-step adjustment, overshot
+    assert np.all(np.abs(traj.q[:, 4:] - home[4:]) <= most_steps * offset + 1e-9)
 
 
 def test_same_seed_same_bytes_and_differences():
@@ -73,13 +104,42 @@ def test_prefix_consistency():
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 2500),
        profile=st.sampled_from(sorted(PROFILES)),
        vmax=st.floats(0.1, 3.0), amax=st.floats(0.3, 8.0),
-       offset=st.floats(0.01, 0.2))
-def test_limits_and_smoothness_hold(seed, n, profile, vmax, amax, offset):
+       offset=st.floats(0.01, 0.2), tau=st.floats(0.02, 0.5))
+def test_limits_and_smoothness_hold(seed, n, profile, vmax, amax, offset, tau):
+    # the generator does not clip: the limits hold because of how the stream is built
     traj = synthetic_operator(profile, n_commands=n, seed=seed, offset_rad=offset,
-                              max_velocity=vmax, max_acceleration=amax)
+                              max_velocity=vmax, max_acceleration=amax, tracking_time_s=tau)
     assert traj.q.shape == (n, 6)
     assert np.all(traj.q >= LOWER) and np.all(traj.q <= UPPER)
     check_smooth(traj, vmax, amax)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4000),
+       profile=st.sampled_from(sorted(PROFILES)),
+       vmax=st.floats(0.1, 3.0), amax=st.floats(0.3, 8.0),
+       offset=st.floats(0.01, 0.2), tau=st.floats(0.02, 0.5))
+def test_why_the_limits_hold(seed, n, profile, vmax, amax, offset, tau):
+    """The set-point keeps its margin inside the limits and the filter barely overshoots it."""
+    ref, *_ = _operator_setpoint(PROFILES[profile], np.random.default_rng(seed), n, DT, offset, 0.15)
+    assert np.all(ref >= LOWER + _LIMIT_MARGIN_RAD - 1e-9)
+    assert np.all(ref <= UPPER - _LIMIT_MARGIN_RAD + 1e-9)
+    q = track_reference(ref, DT, vmax, amax, tau)
+    overshoot = max(float(np.max(q - ref.max(axis=0))), float(np.max(ref.min(axis=0) - q)))
+    assert overshoot <= amax * DT * DT                  # a few mrad at most, << the margin
+    assert amax * DT * DT < 0.1 * _LIMIT_MARGIN_RAD
+
+
+def test_leaving_the_limits_raises_instead_of_clipping(monkeypatch):
+    def runaway(ref, *args, **kwargs):
+        out = track_reference(ref, *args, **kwargs)
+        out[7, 1] = UPPER[1] + 0.01
+        return out
+
+    monkeypatch.setattr(synthetic_module, "track_reference", runaway)
+    with pytest.raises(ConfigError, match=r"command 7: joint_2 = 0\.638319 rad outside "
+                                          r"\[-1\.570796, 0\.628319\] with 'max_velocity' = 1\.0"):
+        synthetic_operator("experienced", n_commands=50, seed=0)
 
 
 def test_per_joint_limits():
@@ -118,9 +178,9 @@ def test_motion_repeats_and_gripper_toggles():
     assert 15 < np.median(cycle_s) < 60
     # joint 1 swings between the pick and the place side every cycle
     assert traj.q[:, 0].max() > 0.4 and traj.q[:, 0].min() < -0.4
-    # the wrist (joints 4 and 6) barely moves compared with the base
-    assert np.ptp(traj.q[:, 3]) < 0.3 * np.ptp(traj.q[:, 0])
-    assert np.ptp(traj.q[:, 5]) < 0.3 * np.ptp(traj.q[:, 0])
+    # the wrist (joints 4, 5 and 6) barely moves compared with the base
+    for joint in (3, 4, 5):
+        assert np.ptp(traj.q[:, joint]) < 0.3 * np.ptp(traj.q[:, 0])
 
 
 def _stats(profile: str, seed: int) -> dict[str, float]:

@@ -64,6 +64,14 @@ def test_controlled_var_below_hold_on_smooth_motion():
     mean = {p: np.mean([r["rmse_mm"] for r in result.rows if r["policy"] == p]) for p in policies}
     assert mean["var"] < mean["hold"]
     assert all(r["lost"] == 50 for r in result.rows)
+    # every run keeps R delivered commands first, so every miss of VAR is a real forecast
+    assert all(r["forecast"] == 50 and r["hold"] == 0 for r in result.rows if r["policy"] == "var")
+    for plan in result.plans:
+        lost = np.isinf(plan.delays_s)
+        assert not lost[:4].any()
+        starts = np.flatnonzero(np.diff(lost.astype(int)) == 1) + 1
+        ends = np.flatnonzero(np.diff(lost.astype(int)) == -1) + 1
+        assert np.all(starts[1:] - ends[:len(starts) - 1] >= config.min_gap)
 
 
 def test_quick_demo_writes_a_complete_report(tmp_path):

@@ -124,3 +124,34 @@ def test_batch_prediction_matches_single(model):
         np.testing.assert_allclose(row, model.predict(y[:s], 6), rtol=0, atol=1e-12)
     with pytest.raises(DataError, match="windows"):
         model.predict_batch(windows[:, :, :3])
+
+
+def test_numpy_integer_parameters_save_as_plain_json(tmp_path):
+    from foreco.forecast import VAR
+
+    model = VAR(lags=np.int64(3)).fit(smooth_stream(500))
+    loaded = load_forecaster(model.save(tmp_path / "m.npz"))
+    assert loaded.get_params() == {"lags": 3, "trend": "c"}
+
+
+def test_load_rejects_tampered_state(tmp_path):
+    from foreco.forecast import VAR
+
+    path = VAR(lags=3).fit(smooth_stream(500)).save(tmp_path / "m.npz")
+    with np.load(path) as archive:
+        arrays = dict(archive)
+    bad = {**arrays, "state_coef_": arrays["state_coef_"][:2]}
+    np.savez(tmp_path / "shape.npz", **bad)
+    with pytest.raises(DataError, match=r"'coef_' has shape \(2, 6, 6\), expected \(3, 6, 6\)"):
+        load_forecaster(tmp_path / "shape.npz")
+    np.savez(tmp_path / "missing.npz", **{k: v for k, v in arrays.items() if k != "state_intercept_"})
+    with pytest.raises(DataError, match="lacks the learned arrays"):
+        load_forecaster(tmp_path / "missing.npz")
+
+
+def test_stream_rejects_zero_steps():
+    model = make_forecaster("hold").fit(smooth_stream(100))
+    stream = ForecastStream(model)
+    stream.push(np.zeros(6))
+    with pytest.raises(ValueError, match="steps"):
+        stream.forecast(0)

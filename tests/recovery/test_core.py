@@ -106,12 +106,13 @@ def test_hold_repeats_and_short_history_holds():
     assert result.status[40] == Status.FORECAST
     held = simulate_detailed(q, delays, Hold().fit(q), 0.02)
     np.testing.assert_array_equal(held.executed[41], q[39])
-    assert held.status[41] == Status.HOLD
+    np.testing.assert_array_equal(held.executed[:3], np.repeat(q[:1], 3, axis=0))
+    assert held.status[41] == Status.HOLD and held.count(Status.HOLD) == 5
 
 
 def test_stepwise_refuses_stale_duplicate_and_late_commands():
     q = smooth_stream(50)
-    core = RecoveryCore(Hold().fit(q), PERIOD)
+    core = RecoveryCore(Hold().fit(q), PERIOD, initial=q[0])
     assert core.on_command(0, q[0], 0.001)
     assert not core.on_command(0, q[0], 0.002)          # duplicate
     assert not core.on_command(1, q[1], 0.02 + 0.021)   # later than the deadline
@@ -122,6 +123,50 @@ def test_stepwise_refuses_stale_duplicate_and_late_commands():
     assert (c.duplicate, c.late, c.out_of_window) == (1, 2, 1)
     _, status = core.tick(3)  # skipped slots count as misses
     assert status is Status.HOLD and core.counters.longest_burst == 3 and core.next_slot == 4
+
+
+def test_stepwise_counts_malformed_commands_and_copies_buffers():
+    q = smooth_stream(50)
+    core = RecoveryCore(Hold().fit(q), PERIOD, initial=q[0])
+    assert not core.on_command(0, q[0][:3], 0.0)            # wrong joint count
+    assert not core.on_command(0, np.full(6, np.nan), 0.0)  # non-finite
+    assert not core.on_command(0, "garbage", 0.0)
+    assert core.counters.malformed == 3
+    buffer = q[0].copy()
+    assert core.on_command(0, buffer, 0.0)
+    buffer[:] = 99.0  # the receiver reuses its buffer
+    executed, status = core.tick(0)
+    np.testing.assert_array_equal(executed, q[0])
+    assert status is Status.ON_TIME
+    # asking again for a slot that already ran reports what it executed
+    again, status = core.tick(0)
+    np.testing.assert_array_equal(again, q[0])
+    assert status is Status.ON_TIME
+
+
+def test_stepwise_burst_counters_reset_on_a_real_command():
+    q = smooth_stream(60)
+    core = RecoveryCore(VAR(lags=2).fit(q), PERIOD, initial=q[0])
+    lost = {3, 4, 5, 10, 11}
+    for i in range(20):
+        if i not in lost:
+            core.on_command(i, q[i], i * PERIOD)
+        core.tick(i)
+    c = core.counters
+    assert (c.on_time, c.forecast, c.hold) == (15, 5, 0)
+    assert c.longest_burst == 3 and c.current_burst == 0
+
+
+def test_stepwise_needs_a_valid_initial_pose():
+    q = smooth_stream(50)
+    with pytest.raises(TypeError, match="initial"):
+        RecoveryCore(Hold().fit(q), PERIOD)  # type: ignore[call-arg]
+    with pytest.raises(ConfigError, match="initial"):
+        RecoveryCore(Hold().fit(q), PERIOD, initial=[0.0, 1.0])
+    core = RecoveryCore(Hold().fit(q), PERIOD, initial=q[5])
+    executed, status = core.tick(0)  # a miss before anything ran keeps the initial pose
+    np.testing.assert_array_equal(executed, q[5])
+    assert status is Status.HOLD
 
 
 def test_setup_errors_are_readable():
@@ -135,4 +180,8 @@ def test_setup_errors_are_readable():
     with pytest.raises(DataError, match="delays_s"):
         simulate(q, np.full(50, np.nan), Hold().fit(q), 0.02)
     with pytest.raises(ConfigError, match="period_s"):
-        RecoveryCore(Hold().fit(q), 0.0)
+        RecoveryCore(Hold().fit(q), 0.0, initial=q[0])
+    with pytest.raises(DataError, match="3 joints but the VAR was fitted on 6"):
+        simulate(q[:, :3], np.zeros(50), VAR(lags=2).fit(q), 0.02)
+    with pytest.raises(ConfigError, match="initial"):
+        simulate(q, np.zeros(50), Hold().fit(q), 0.02, initial=[1.0])

@@ -30,6 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from foreco.data._show import show
 from foreco.data.synthetic import NIRYO_ONE_LIMITS
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError, DataError
@@ -50,9 +51,12 @@ class QualityReport:
     n_segments : int
     period_s : float
     duration_s : float
-        ``n_commands * period_s`` (gaps excluded).
+        ``n_commands * period_s`` (gaps between segments excluded; gaps a loader interpolated
+        over are inside the commands).
     n_gaps : int
-        Gaps between segments (a single uniform trajectory has none).
+        Gaps between segments (``metadata["gap_before_s"]``) plus gaps inside a segment that
+        its loader recorded (``metadata["gaps"]``, e.g. :func:`foreco.data.load_csv` bridging
+        a pause by interpolation). A stream without recorded gaps has none.
     longest_gap_s, total_gap_s : float
     n_duplicates : int
         Commands identical (all joints) to the previous command of the same segment.
@@ -254,7 +258,7 @@ def _limits(lower: Any, upper: Any, d: int) -> tuple[np.ndarray, np.ndarray] | N
     lo = np.full(d, -np.inf) if lower is None else np.broadcast_to(np.asarray(lower, float), (d,))
     hi = np.full(d, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, float), (d,))
     if lo.shape != (d,) or hi.shape != (d,):
-        raise ConfigError(f"'lower'/'upper' must have {d} values, got {lower!r} / {upper!r}")
+        raise ConfigError(f"'lower'/'upper' must have {d} values, got {show(lower)} / {show(upper)}")
     return lo, hi
 
 
@@ -275,6 +279,8 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
     traj_or_segments : Trajectory or list of Trajectory
         One stream, or the segments returned by :func:`foreco.data.load_niryo_log` (all with
         the same period and joints; ``metadata["gap_before_s"]`` gives the gap before each).
+        Gaps a loader bridged inside a stream are read from its metadata (``gaps``,
+        ``longest_gap_s``, ``total_gap_s``).
     lower, upper : float or array_like of shape (d,), optional
         Joint limits (rad). Default: the Niryo One limits when d = 6, else unchecked.
     max_lags : int
@@ -294,7 +300,7 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
 
     segments = _as_segments(traj_or_segments)
     if isinstance(max_lags, bool) or not isinstance(max_lags, (int, np.integer)) or max_lags < 1:
-        raise ConfigError(f"'max_lags' must be an int >= 1, got {max_lags!r}")
+        raise ConfigError(f"'max_lags' must be an int >= 1, got {show(max_lags)}")
     max_lags = int(max_lags)
     first = segments[0]
     for index, seg in enumerate(segments[1:], start=1):
@@ -308,6 +314,15 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
     notes: list[str] = []
     n_commands = sum(len(s) for s in segments)
     gaps = np.array([float(s.metadata.get("gap_before_s", 0.0)) for s in segments[1:]])
+    inner = [s.metadata for s in segments if int(s.metadata.get("gaps", 0)) > 0]
+    n_inner = sum(int(m["gaps"]) for m in inner)
+    if n_inner:
+        notes.append(f"{n_inner} gap(s) inside a stream were bridged by interpolation when it was "
+                     f"loaded (VAR lags reach across them); load with split_gaps=True to cut there")
+    n_gaps = int(gaps.size) + n_inner
+    longest_gap = max([float(gaps.max(initial=0.0))]
+                      + [float(m.get("longest_gap_s", 0.0)) for m in inner])
+    total_gap = float(gaps.sum()) + sum(float(m.get("total_gap_s", 0.0)) for m in inner)
     duplicate_flags = [np.all(s.q[1:] == s.q[:-1], axis=1) for s in segments]
     n_duplicates = int(sum(int(f.sum()) for f in duplicate_flags))
     bounds = _limits(lower, upper, d)
@@ -320,8 +335,8 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
                                       for s in segments)) for j in range(d))
     base = dict(
         n_commands=n_commands, n_segments=len(segments), period_s=first.period_s,
-        duration_s=n_commands * first.period_s, n_gaps=int(gaps.size),
-        longest_gap_s=float(gaps.max()) if gaps.size else 0.0, total_gap_s=float(gaps.sum()),
+        duration_s=n_commands * first.period_s, n_gaps=n_gaps,
+        longest_gap_s=longest_gap, total_gap_s=total_gap,
         n_duplicates=n_duplicates, duplicate_fraction=n_duplicates / n_commands,
         longest_duplicate_run=max(_runs(f) for f in duplicate_flags),
         joint_names=first.joint_names, out_of_limits=out_of_limits, max_lags=max_lags,

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from foreco.data._show import show
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError, DataError
 
@@ -17,9 +18,9 @@ def _check_period(period_s: Any) -> float:
     try:
         period = float(period_s)
     except (TypeError, ValueError):
-        raise ConfigError(f"'period_s' must be a finite number > 0, got {period_s!r}") from None
+        raise ConfigError(f"'period_s' must be a finite number > 0, got {show(period_s)}") from None
     if not math.isfinite(period) or period <= 0:
-        raise ConfigError(f"'period_s' must be a finite number > 0, got {period_s!r}")
+        raise ConfigError(f"'period_s' must be a finite number > 0, got {show(period_s)}")
     return period
 
 
@@ -63,8 +64,8 @@ def resample_times(times_s: np.ndarray, q: np.ndarray, period_s: float,
         raise DataError(f"'times_s' of shape {times.shape} does not match 'q' of shape {q.shape}")
     if times.size > 1 and not np.all(np.diff(times) > 0):
         row = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
-        raise DataError(f"'times_s' must be strictly increasing; row {row} is at {times[row]!r} "
-                        f"after {times[row - 1]!r}")
+        raise DataError(f"'times_s' must be strictly increasing; row {row} is at "
+                        f"{show(times[row])} after {show(times[row - 1])}")
     grid = uniform_grid(float(times[0]), float(times[-1]), period_s)
     out = np.empty((grid.size, q.shape[1]))
     for j in range(q.shape[1]):

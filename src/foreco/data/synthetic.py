@@ -9,12 +9,15 @@ a stand-in with the same structure.
 Model
 -----
 1. **Task.** Every cycle picks a cube at a pick spot and places it at a place spot, in joint
-   space: approach (base ``joint_1`` swings to the pick spot while shoulder, elbow and wrist
-   pitch reach the above-pick pose), descend, close the gripper, lift, carry (``joint_1`` to
-   the place spot), descend, open the gripper, lift, return home and rest. The spots vary from
-   cycle to cycle (``OperatorProfile.spot_sd_rad``). Joints 4 and 6 only get occasional
-   one- or two-step adjustments, joint 5 small pitch corrections, matching a real Niryo One
-   joystick log where the wrist barely moves.
+   space: approach (base ``joint_1`` swings to the pick spot while shoulder ``joint_2`` and
+   elbow ``joint_3`` reach the above-pick pose), descend, close the gripper, lift, carry
+   (``joint_1`` to the place spot), descend, open the gripper, lift, return home and rest. The
+   reach and the descent are carried by ``joint_1`` .. ``joint_3`` alone; the wrist keeps
+   its home orientation, as in a real Niryo One joystick log where joints 5 and 6 barely move.
+   Now and then (``OperatorProfile.wrist_adjust_prob``) the operator adjusts the orientation
+   by one or two jog steps of ``joint_4``, less often of ``joint_5`` or ``joint_6``; the wrist
+   goes back home with the rest of the arm. The spots vary from cycle to cycle
+   (``OperatorProfile.spot_sd_rad``).
 2. **Jog interface.** While an axis of the stick is held the interface sends one command every
    ``jog_interval_s`` (0.15 s on the real arm) that moves that joint by ``offset_rad``. The
    operator reaches a target by counting steps, so the commanded set-point lives on a lattice
@@ -28,11 +31,15 @@ Model
    spread over one jog interval, so a held stick gives constant velocity), and every joint
    tracks that reference through a rate- and acceleration-limited filter running at
    ``period_s``: the desired velocity is ``sign(e) * min(v_max, |e| / tracking_time_s,
-   sqrt(2 * 0.8 * a_max * |e|))`` for tracking error ``e`` (the square-root term brakes in time
-   without overshoot) and the velocity moves towards it by at most ``a_max * period_s`` per
+   sqrt(2 * 0.8 * a_max * |e|))`` for tracking error ``e`` (the square-root term brakes in time,
+   with 20 % of a_max to spare) and the velocity moves towards it by at most ``a_max * period_s`` per
    step. The recorded stream is the filter output sampled every ``period_s``; by construction
    ``|dq| <= v_max * period_s`` and ``|d^2 q| <= a_max * period_s**2`` on every step (up to
-   rounding), and the joint limits always hold.
+   rounding). The stream is not clipped to the joint limits; they hold because the set-point
+   stays 0.08 rad inside them and the filter overshoots the range of its set-point by less
+   than ``a_max * period_s**2`` (a few mrad; the tests check both over a wide range of arm
+   limits). Should some choice of arm limits ever break that, the generator raises a
+   ConfigError rather than return (or silently clip) a stream outside the limits.
 
 The filter is exact-stateful but fast: the reference is split at rests where the filter
 provably settled (exactly, thanks to a dead-beat final step), and the independent pieces run
@@ -48,6 +55,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from foreco.data._show import show
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 
@@ -63,7 +71,7 @@ __all__ = [
     "track_reference",
 ]
 
-GENERATOR_VERSION = "synthetic_operator/1"
+GENERATOR_VERSION = "synthetic_operator/2"
 
 #: Niryo One joint limits in radians, ``(lower, upper)``, each of shape (6,).
 NIRYO_ONE_LIMITS: tuple[np.ndarray, np.ndarray] = (
@@ -79,8 +87,8 @@ NIRYO_ONE_JOINT_NAMES = tuple(f"joint_{k}" for k in range(1, 7))
 _LIMIT_MARGIN_RAD = 0.08
 _HOME = np.array([0.0, 0.0, -0.6, 0.0, -0.9, 0.0])
 _PICK_J1, _PLACE_J1 = 0.7, -0.7
-_ABOVE = np.array([0.10, -0.50, -1.10])          # joints 2, 3, 5 above a cube
-_DOWN = np.array([0.28, 0.12, -0.08])            # added to _ABOVE when descending
+_ABOVE = np.array([0.10, -0.50])                 # joints 2, 3 above a cube
+_DOWN = np.array([0.28, 0.12])                   # added to _ABOVE when descending
 _BRAKE_FRACTION = 0.8                              # braking uses 80 % of a_max
 _MIN_SETTLE_S = 0.3                                # rests shorter than this never split the filter
 
@@ -116,7 +124,8 @@ class OperatorProfile:
     spot_sd_rad : float
         Standard deviation (rad) of the pick and place spots from cycle to cycle.
     wrist_adjust_prob : float in [0, 1]
-        Probability per cycle of a small joint-4 / joint-6 adjustment.
+        Probability per cycle of a one- or two-step ``joint_4`` adjustment; ``joint_5`` (one or
+        two steps) and ``joint_6`` (one step) are each adjusted with half this probability.
     """
 
     name: str
@@ -137,23 +146,23 @@ class OperatorProfile:
         for name in ("max_axes", "overshoot_max_steps"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"OperatorProfile '{name}' must be an int >= 1, got {value!r}")
+                raise ConfigError(f"OperatorProfile '{name}' must be an int >= 1, got {show(value)}")
         if not isinstance(self.axis_stagger_ticks, (int, np.integer)) or self.axis_stagger_ticks < 0:
             raise ConfigError(
-                f"OperatorProfile 'axis_stagger_ticks' must be an int >= 0, got {self.axis_stagger_ticks!r}"
+                f"OperatorProfile 'axis_stagger_ticks' must be an int >= 0, got {show(self.axis_stagger_ticks)}"
             )
         for name in ("pause_median_s", "axis_pause_median_s", "pause_max_s", "rest_median_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"OperatorProfile '{name}' must be a finite number > 0, got {value!r}")
+                raise ConfigError(f"OperatorProfile '{name}' must be a finite number > 0, got {show(value)}")
         for name in ("pause_sigma", "grip_pause_s", "spot_sd_rad"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"OperatorProfile '{name}' must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"OperatorProfile '{name}' must be a finite number >= 0, got {show(value)}")
         for name in ("overshoot_prob", "wrist_adjust_prob"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ConfigError(f"OperatorProfile '{name}' must be in [0, 1], got {value!r}")
+                raise ConfigError(f"OperatorProfile '{name}' must be in [0, 1], got {show(value)}")
 
     def as_dict(self) -> dict[str, Any]:
         """The knobs as a plain dict (for metadata)."""
@@ -183,7 +192,7 @@ def _resolve_profile(profile: str | OperatorProfile) -> OperatorProfile:
     if isinstance(profile, str) and profile in PROFILES:
         return PROFILES[profile]
     raise ConfigError(
-        f"'profile' must be one of {sorted(PROFILES)} or an OperatorProfile, got {profile!r}"
+        f"'profile' must be one of {sorted(PROFILES)} or an OperatorProfile, got {show(profile)}"
     )
 
 
@@ -191,9 +200,9 @@ def _positive(value: Any, name: str) -> float:
     try:
         number = float(value)
     except (TypeError, ValueError):
-        raise ConfigError(f"'{name}' must be a finite number > 0, got {value!r}") from None
+        raise ConfigError(f"'{name}' must be a finite number > 0, got {show(value)}") from None
     if not math.isfinite(number) or number <= 0:
-        raise ConfigError(f"'{name}' must be a finite number > 0, got {value!r}")
+        raise ConfigError(f"'{name}' must be a finite number > 0, got {show(value)}")
     return number
 
 
@@ -201,11 +210,11 @@ def _per_joint(value: Any, name: str, d: int) -> np.ndarray:
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ConfigError(f"'{name}' must be a number > 0 or {d} numbers > 0, got {value!r}") from None
+        raise ConfigError(f"'{name}' must be a number > 0 or {d} numbers > 0, got {show(value)}") from None
     if array.ndim == 0:
         array = np.full(d, float(array))
     if array.shape != (d,) or not np.all(np.isfinite(array)) or np.any(array <= 0):
-        raise ConfigError(f"'{name}' must be a number > 0 or {d} numbers > 0, got {value!r}")
+        raise ConfigError(f"'{name}' must be a number > 0 or {d} numbers > 0, got {show(value)}")
     return np.array(array, dtype=np.float64)
 
 
@@ -297,18 +306,20 @@ class _Planner:
         sd = p.spot_sd_rad
         pick_j1 = _PICK_J1 + sd * rng.standard_normal()
         place_j1 = _PLACE_J1 + sd * rng.standard_normal()
-        pick_above = _ABOVE + 0.5 * sd * rng.standard_normal(3)
-        place_above = _ABOVE + 0.5 * sd * rng.standard_normal(3)
-        pick_down = pick_above + _DOWN + 0.3 * sd * rng.standard_normal(3)
-        place_down = place_above + _DOWN + 0.3 * sd * rng.standard_normal(3)
+        pick_above = _ABOVE + 0.5 * sd * rng.standard_normal(2)
+        place_above = _ABOVE + 0.5 * sd * rng.standard_normal(2)
+        pick_down = pick_above + _DOWN + 0.3 * sd * rng.standard_normal(2)
+        place_down = place_above + _DOWN + 0.3 * sd * rng.standard_normal(2)
+        # occasional orientation adjustments: joint 4 now and then, joints 5 and 6 rarely
         wrist = {}
-        if rng.random() < p.wrist_adjust_prob:
-            wrist[3] = _HOME[3] + self.step * float(rng.choice([-2, -1, 1, 2]))
-        if rng.random() < 0.5 * p.wrist_adjust_prob:
-            wrist[5] = _HOME[5] + self.step * float(rng.choice([-1, 1]))
+        for joint, prob, steps in ((3, p.wrist_adjust_prob, (-2, -1, 1, 2)),
+                                   (4, 0.5 * p.wrist_adjust_prob, (-2, -1, 1, 2)),
+                                   (5, 0.5 * p.wrist_adjust_prob, (-1, 1))):
+            if rng.random() < prob:
+                wrist[joint] = _HOME[joint] + self.step * float(rng.choice(steps))
 
         def pose(above: np.ndarray) -> dict[int, float]:
-            return {1: float(above[0]), 2: float(above[1]), 4: float(above[2])}
+            return {1: float(above[0]), 2: float(above[1])}
 
         self.move({0: pick_j1, **pose(pick_above)})
         if wrist:
@@ -424,7 +435,7 @@ def track_reference(ref: np.ndarray, period_s: float, max_velocity: Any, max_acc
     dt = _positive(period_s, "period_s")
     tau = _positive(tracking_time_s, "tracking_time_s")
     if tau < dt:
-        raise ConfigError(f"'tracking_time_s' must be >= 'period_s' ({dt}), got {tracking_time_s!r}")
+        raise ConfigError(f"'tracking_time_s' must be >= 'period_s' ({dt}), got {show(tracking_time_s)}")
     vmax = _per_joint(max_velocity, "max_velocity", d)
     amax = _per_joint(max_acceleration, "max_acceleration", d)
     # candidate split points: the last sample of each rest at least _MIN_SETTLE_S long
@@ -446,6 +457,31 @@ def track_reference(ref: np.ndarray, period_s: float, max_velocity: Any, max_acc
         if ok.all():
             return out
         cuts = cuts[ok]
+
+
+def _operator_setpoint(prof: OperatorProfile, rng: np.random.Generator, n: int, dt: float,
+                       step: float, jog_s: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Plan whole cycles until ``n * dt`` and sample the jog set-point.
+
+    Returns
+    -------
+    ref : ndarray of shape (n, 6)
+        Set-point (the tracking filter's reference) every ``dt``.
+    grip_times, grip_states : ndarray of shape (G,)
+        Gripper toggles (s) and the state after each.
+    n_jogs : int
+        Jog commands sent before ``n * dt``.
+    """
+    planner = _Planner(prof, rng, step, jog_s)
+    horizon = n * dt
+    planner.pause(prof.rest_median_s)
+    while planner.t < horizon:
+        planner.cycle()
+    times, joints, signs, grip_t, grip_s = planner.events()
+    keep = times < horizon
+    ref = _reference(times[keep], joints[keep], signs[keep] * step, n, 6, dt, jog_s, _HOME)
+    return ref, grip_t, grip_s, int(np.count_nonzero(keep))
 
 
 # -- public generator -----------------------------------------------------------------------
@@ -496,7 +532,7 @@ def synthetic_operator(
     """
     prof = _resolve_profile(profile)
     if isinstance(n_commands, bool) or not isinstance(n_commands, (int, np.integer)) or n_commands < 1:
-        raise ConfigError(f"'n_commands' must be an int >= 1, got {n_commands!r}")
+        raise ConfigError(f"'n_commands' must be an int >= 1, got {show(n_commands)}")
     n = int(n_commands)
     dt = _positive(period_s, "period_s")
     step = _positive(offset_rad, "offset_rad")
@@ -507,19 +543,20 @@ def synthetic_operator(
         rng = np.random.default_rng(seed)
         seed_meta = int(seed) if isinstance(seed, (int, np.integer)) else repr(seed.entropy)
     else:
-        raise ConfigError(f"'seed' must be an int, SeedSequence or Generator, got {seed!r}")
+        raise ConfigError(f"'seed' must be an int, SeedSequence or Generator, got {show(seed)}")
 
-    planner = _Planner(prof, rng, step, jog_s)
-    horizon = n * dt
-    planner.pause(prof.rest_median_s)
-    while planner.t < horizon:
-        planner.cycle()
-    times, joints, signs, grip_t, grip_s = planner.events()
-    keep = times < horizon
-    ref = _reference(times[keep], joints[keep], signs[keep] * step, n, 6, dt, jog_s, _HOME)
+    ref, grip_t, grip_s, n_jogs = _operator_setpoint(prof, rng, n, dt, step, jog_s)
     q = track_reference(ref, dt, max_velocity, max_acceleration, tracking_time_s)
     lower, upper = NIRYO_ONE_LIMITS
-    np.clip(q, lower, upper, out=q)            # a no-op by construction; the limits always hold
+    outside = (q < lower) | (q > upper)
+    if outside.any():                          # never seen; raise rather than clip silently
+        row, joint = (int(i) for i in np.argwhere(outside)[0])
+        raise ConfigError(
+            f"the arm left the joint limits at command {row}: {NIRYO_ONE_JOINT_NAMES[joint]} = "
+            f"{float(q[row, joint]):.6g} rad outside [{float(lower[joint])}, {float(upper[joint])}]"
+            f" with 'max_velocity' = {show(max_velocity)}, 'max_acceleration' = {show(max_acceleration)}, "
+            f"'offset_rad' = {show(step)}, 'tracking_time_s' = {show(tracking_time_s)}"
+        )
     gripper = np.zeros(n)
     if grip_t.size:
         last = np.searchsorted(grip_t, np.arange(n) * dt, side="right") - 1
@@ -539,8 +576,8 @@ def synthetic_operator(
         "max_velocity": np.broadcast_to(np.asarray(max_velocity, float), (6,)).tolist(),
         "max_acceleration": np.broadcast_to(np.asarray(max_acceleration, float), (6,)).tolist(),
         "tracking_time_s": float(tracking_time_s),
-        "n_cycles": int(np.count_nonzero(grip_t[grip_s == 1.0] < horizon)),
-        "n_jog_commands": int(np.count_nonzero(keep)),
+        "n_cycles": int(np.count_nonzero(grip_t[grip_s == 1.0] < n * dt)),
+        "n_jog_commands": n_jogs,
     }
     return Trajectory(q, dt, NIRYO_ONE_JOINT_NAMES, gripper, metadata)
 

@@ -8,6 +8,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from foreco.data._show import show
 from foreco.errors import DataError
 
 
@@ -51,7 +52,7 @@ class Trajectory:
         object.__setattr__(self, "q", q)
         period = float(self.period_s)
         if not np.isfinite(period) or period <= 0:
-            raise DataError(f"'period_s' must be a finite number > 0, got {self.period_s!r}")
+            raise DataError(f"'period_s' must be a finite number > 0, got {show(self.period_s)}")
         object.__setattr__(self, "period_s", period)
         names = tuple(self.joint_names) or tuple(f"joint_{k + 1}" for k in range(q.shape[1]))
         if len(names) != q.shape[1]:
@@ -92,7 +93,7 @@ class Trajectory:
         if not isinstance(index, slice):
             raise TypeError(f"Trajectory indices must be slices, got {type(index).__name__}")
         if index.step not in (None, 1):
-            raise ValueError(f"slice step must be 1 (use resample to change the period), got {index.step!r}")
+            raise ValueError(f"slice step must be 1 (use resample to change the period), got {show(index.step)}")
         gripper = None if self.gripper is None else self.gripper[index]
         return Trajectory(self.q[index], self.period_s, self.joint_names, gripper, self.metadata)
 
@@ -115,7 +116,7 @@ class Trajectory:
             Fraction of commands in the first part (the paper's alpha; beta = 1 - alpha).
         """
         if not 0.0 < float(alpha) < 1.0:
-            raise ValueError(f"'alpha' must be in (0, 1), got {alpha!r}")
+            raise ValueError(f"'alpha' must be in (0, 1), got {show(alpha)}")
         cut = int(round(len(self) * float(alpha)))
         return self[:cut], self[cut:]
 
@@ -145,5 +146,5 @@ def as_trajectory_array(y: Any, name: str = "y", min_rows: int = 1) -> np.ndarra
         raise DataError(f"'{name}' needs at least {min_rows} rows, got {array.shape[0]}")
     if not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[0]
-        raise DataError(f"'{name}' holds a non-finite value at row {bad[0]}, column {bad[1]}")
+        raise DataError(f"'{name}' holds a non-finite value at row {int(bad[0])}, column {int(bad[1])}")
     return array

@@ -130,8 +130,8 @@ def run_accuracy(train: Trajectory, test: Trajectory, forward_kinematics: Callab
         raise ConfigError(f"the test stream has {len(test)} commands; the accuracy experiment "
                           f"needs more than max(lags) + max_horizon = {max_lag + h}")
     rng = np.random.default_rng(config.seed)
-    origins = np.sort(rng.choice(np.arange(max_lag, len(test) - h), size=min(
-        config.n_origins, len(test) - h - max_lag), replace=False))
+    valid = np.arange(max_lag, len(test) - h + 1)  # the window [o, o + h) must fit
+    origins = np.sort(rng.choice(valid, size=min(config.n_origins, valid.size), replace=False))
     q = test.q
     truth_q = q[origins[:, None] + np.arange(h)]  # (N, H, d)
     truth_xyz = forward_kinematics(truth_q.reshape(-1, q.shape[1])).reshape(len(origins), h, 3)

@@ -1,9 +1,12 @@
 """The paper's controlled experiment: 30 s runs of the inexperienced operator with random
 bursts of exactly K consecutive lost commands (K = 5, 10, 25), comparing policies.
 
-Each run draws a random 30 s window of the test stream and ``bursts_per_run`` non-touching
-bursts (the paper does not say how many bursts a run had; 5 per 30 s is our documented
-default). Every policy sees the same windows and the same bursts (common random numbers), so
+Each run draws a random 30 s window of the test stream and ``bursts_per_run`` bursts (the
+paper does not say how many bursts a run had; 5 per 30 s is our documented default), each
+followed by at least ``min_gap`` delivered commands (default 50 = 1 s, more than any R in the
+lag grid), so every burst starts from a history of real commands and the experiment measures
+bursts of K, not merged bursts of 2K + 1. ``min_gap = 1`` only keeps bursts from touching.
+Every policy sees the same windows and the same bursts (common random numbers), so
 differences between policies are not sampling noise. Per-run seeds come from
 ``SeedSequence(seed).spawn``, so a run's numbers do not depend on the others.
 """
@@ -32,7 +35,7 @@ class ControlledConfig:
     runs: int = 40
     run_duration_s: float = 30.0
     bursts_per_run: int = 5
-    min_gap: int = 1  # delivered commands after each burst (1: bursts only never touch)
+    min_gap: int = 50  # delivered commands after each burst: 1 s, longer than any R in the grid
     seed: int = 0
     deadline_s: float | None = None  # None: one period (the paper's tau = 0)
 
@@ -133,6 +136,7 @@ def summarise_controlled(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         dev = np.array([r["max_dev_mm"] for r in sel])
         out.append({"burst_len": k, "policy": policy, "runs": len(sel),
                     "rmse_mm_mean": float(rmse.mean()),
+                    "rmse_mm_median": float(np.median(rmse)),
                     "rmse_mm_std": float(rmse.std(ddof=1)) if len(sel) > 1 else 0.0,
                     "rmse_mm_p95": float(np.percentile(rmse, 95)),
                     "max_dev_mm_mean": float(dev.mean()), "max_dev_mm_max": float(dev.max())})

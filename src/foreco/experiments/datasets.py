@@ -42,8 +42,10 @@ def operator_dataset(profile: str, config: DatasetConfig) -> Trajectory:
     """One synthetic operator, loaded from the cache when it was built before."""
     from foreco import __version__
     from foreco.data import load_trajectory, save_trajectory, synthetic_operator
+    from foreco.data.synthetic import GENERATOR_VERSION
 
-    key = config_hash((profile, config.n_commands, config.period_s, config.seed, __version__))
+    key = config_hash((profile, config.n_commands, config.period_s, config.seed, __version__,
+                       GENERATOR_VERSION))
     path = Path(config.cache_dir) / f"{profile}-{config.seed}-{key}.npz"
     if path.is_file():
         return load_trajectory(path)

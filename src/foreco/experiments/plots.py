@@ -83,6 +83,12 @@ def plot_controlled(summary: list[dict[str, Any]], path: Path, caption: str = ""
     return _save(fig, path)
 
 
+def _lost_spans(lost: np.ndarray) -> list[tuple[int, int]]:
+    padded = np.concatenate([[0], lost.astype(np.int8), [0]])
+    edges = np.flatnonzero(np.diff(padded))
+    return list(zip(edges[::2], edges[1::2]))
+
+
 def plot_burst_trajectory(test: Trajectory, plan: ControlledRun, policies: dict[str, Forecaster],
                           forward_kinematics: Callable[[np.ndarray], np.ndarray], path: Path,
                           context_s: float = 1.0, caption: str = "") -> Path:
@@ -111,8 +117,9 @@ def plot_burst_trajectory(test: Trajectory, plan: ControlledRun, policies: dict[
         ax.plot(t, ideal[lo:hi, k], color="black", lw=2.2, label="ideal (no loss)")
         for name, xyz in paths.items():
             ax.plot(t, xyz[lo:hi, k], color=_COLOURS.get(name), lw=1.3, label=name)
-        ax.axvspan((plan.start + start) * test.period_s, (plan.start + end) * test.period_s,
-                   color="grey", alpha=0.2, label=f"{end - start} lost commands")
+        for j, (a, b) in enumerate(_lost_spans(lost[lo:hi])):
+            ax.axvspan((plan.start + lo + a) * test.period_s, (plan.start + lo + b) * test.period_s,
+                       color="grey", alpha=0.2, label="lost commands" if j == 0 else None)
         ax.set_ylabel(f"{axis} [mm]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=7, ncol=3)

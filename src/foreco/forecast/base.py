@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -17,6 +16,7 @@ import numpy as np
 
 from foreco.data.trajectory import as_trajectory_array
 from foreco.errors import ConfigError, DataError, NotFittedError
+from foreco.fileio import atomic_open
 
 _REGISTRY: dict[str, type["Forecaster"]] = {}
 _FORMAT = "foreco-forecaster-v1"
@@ -41,6 +41,10 @@ def check_is_fitted(forecaster: "Forecaster") -> None:
         raise NotFittedError(
             f"this {type(forecaster).__name__} is not fitted yet; call fit(y) before predict"
         )
+
+
+def _plain(value: Any) -> Any:
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def check_lags(lags: Any) -> int:
@@ -79,8 +83,8 @@ class Forecaster:
         return check_lags(getattr(self, "lags", 1))
 
     def get_params(self) -> dict[str, Any]:
-        """Constructor parameters."""
-        return {name: getattr(self, name) for name in self._param_names}
+        """Constructor parameters (numpy scalars as plain Python values, so they save as JSON)."""
+        return {name: _plain(getattr(self, name)) for name in self._param_names}
 
     def fit(self, y: Any) -> "Forecaster":
         """Learn from commands ``y`` (a Trajectory or array_like of shape (T, d)); return self."""
@@ -177,6 +181,10 @@ class Forecaster:
     def _after_load(self) -> None:
         """Rebuild derived state after :func:`load_forecaster` restored the learned arrays."""
 
+    def _expected_state_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Shape of each learned array for this model's parameters and ``n_features_``."""
+        return {}
+
     # -- persistence ----------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write parameters and learned arrays to an ``.npz`` file atomically (no pickle)."""
@@ -193,15 +201,8 @@ class Forecaster:
         }
         arrays = {f"state_{k}": np.asarray(getattr(self, k)) for k in self._state_names}
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".npz.tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez(handle, **arrays)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(target) as handle:
+            np.savez(handle, **arrays)
         return target
 
     @classmethod
@@ -235,10 +236,23 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
     if expected is not None and not issubclass(cls, expected):
         raise DataError(f"model file {str(source)!r} holds a {cls.__name__}, "
                         f"not a {expected.__name__}")
-    model = cls(**header["params"])
-    for key, value in state.items():
-        setattr(model, key, value)
-    model.n_features_ = int(header["n_features"])
+    try:
+        model = cls(**header["params"])
+        model._validate_params()
+        model.n_features_ = int(header["n_features"])
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"model file {str(source)!r} has invalid parameters: {exc}") from exc
+    missing = sorted(set(cls._state_names) - set(state))
+    if missing:
+        raise DataError(f"model file {str(source)!r} lacks the learned arrays {missing}")
+    for key, shape in model._expected_state_shapes().items():
+        if state[key].shape != shape:
+            raise DataError(f"model file {str(source)!r}: '{key}' has shape "
+                            f"{state[key].shape}, expected {shape}")
+    for key in cls._state_names:
+        if not np.all(np.isfinite(state[key])):
+            raise DataError(f"model file {str(source)!r}: '{key}' holds non-finite values")
+        setattr(model, key, state[key])
     model._after_load()
     return model
 
@@ -275,6 +289,8 @@ class ForecastStream:
 
     def forecast(self, steps: int = 1) -> np.ndarray:
         """Forecast ``steps`` commands from the buffer; needs :attr:`ready`."""
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ValueError(f"'steps' must be an int >= 1, got {steps!r}")
         if not self.ready:
             raise NotFittedError(f"stream holds {self._count} commands, needs {self._lags}")
         return self.forecaster._predict_steps(self.window(), steps)

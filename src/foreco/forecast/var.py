@@ -8,7 +8,6 @@ coefficients equal to statsmodels' QR/pinv solution to ~1e-10 while being severa
 from __future__ import annotations
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy import linalg
 
 from foreco.data.trajectory import as_trajectory_array
@@ -37,11 +36,14 @@ def lagged_design(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarra
         Targets ``y_t``.
     """
     n, d = y.shape
-    # windows[t] = y[t : t + R] (oldest first); reversed so lag 1 comes first
-    windows = sliding_window_view(y[:-1], lags, axis=0)[:, :, ::-1]  # (T-R, d, R)
-    lagged = windows.transpose(0, 2, 1).reshape(n - lags, lags * d)
-    columns = [lagged] if trend == "n" else [np.ones((n - lags, 1)), lagged]
-    return np.hstack(columns), y[lags:]
+    k = 0 if trend == "n" else 1
+    Z = np.empty((n - lags, k + lags * d))
+    if k:
+        Z[:, 0] = 1.0
+    # filling column blocks directly is ~3x faster than reshaping a strided window view
+    for lag in range(1, lags + 1):
+        Z[:, k + (lag - 1) * d:k + lag * d] = y[lags - lag:n - lag]
+    return Z, y[lags:]
 
 
 def fit_var_ols(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +77,7 @@ def fit_var_ols(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarray,
     return coef, intercept
 
 
-_MAX_REFINEMENTS = 6
+_MAX_REFINEMENTS = 4
 
 
 def _solve_least_squares(Z: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -93,11 +95,15 @@ def _solve_least_squares(Z: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return np.linalg.lstsq(Z, Y, rcond=None)[0]
     params = linalg.cho_solve(factor, Z.T @ Y, check_finite=False)
     scale = np.abs(params).max() or 1.0
+    previous = np.inf
     for _ in range(_MAX_REFINEMENTS):
         correction = linalg.cho_solve(factor, Z.T @ (Y - Z @ params), check_finite=False)
         params += correction
-        if np.abs(correction).max() <= 1e-13 * scale:
+        size = np.abs(correction).max()
+        # stop once converged, or once rounding noise stops the corrections from shrinking
+        if size <= 1e-12 * scale or size > 0.5 * previous:
             break
+        previous = size
     return params
 
 
@@ -177,6 +183,10 @@ class VAR(Forecaster):
 
     def _after_load(self) -> None:
         self._weights = stacked_weights(self.coef_)
+
+    def _expected_state_shapes(self) -> dict[str, tuple[int, ...]]:
+        d = self.n_features_
+        return {"coef_": (self.lags, d, d), "intercept_": (d,)}
 
     @property
     def spectral_radius_(self) -> float:

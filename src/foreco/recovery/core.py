@@ -50,6 +50,16 @@ def _check_setup(forecaster: Forecaster, deadline_s: float) -> float:
     return deadline
 
 
+def _check_initial(initial: Any, d: int) -> np.ndarray:
+    try:
+        start = np.array(initial, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"'initial' must be {d} joint values, got {initial!r}") from None
+    if start.shape != (d,) or not np.all(np.isfinite(start)):
+        raise ConfigError(f"'initial' must be {d} finite joint values, got {initial!r}")
+    return start
+
+
 def _miss_status(forecaster: Forecaster, executed_count: int) -> Status:
     if isinstance(forecaster, Hold) or executed_count < forecaster.history_length:
         return Status.HOLD
@@ -94,7 +104,8 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
     deadline_s : float
         A command is on time iff its delay is ``<= deadline_s``.
     initial : ndarray of shape (d,), optional
-        Pose before the first command; defaults to ``q[0]``.
+        Pose before the first command; defaults to ``q[0]`` (the arm rests where the
+        operator's stream starts). :class:`RecoveryCore` needs it explicitly.
 
     Returns
     -------
@@ -102,28 +113,42 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
     """
     deadline = _check_setup(forecaster, deadline_s)
     commands = as_trajectory_array(q, "q")
+    n, d = commands.shape
+    if d != forecaster.n_features_:
+        raise DataError(f"'q' has {d} joints but the {type(forecaster).__name__} was fitted on "
+                        f"{forecaster.n_features_}")
     delays = np.asarray(delays_s, dtype=np.float64)
-    if delays.shape != (commands.shape[0],):
-        raise DataError(f"'delays_s' must have shape ({commands.shape[0]},), got {delays.shape}")
+    if delays.shape != (n,):
+        raise DataError(f"'delays_s' must have shape ({n},), got {delays.shape}")
     if np.any(np.isnan(delays)) or np.any(delays < 0):
         raise DataError("'delays_s' must be >= 0 (inf for lost), found NaN or a negative delay")
-    start = commands[0] if initial is None else np.asarray(initial, dtype=np.float64)
+    start = commands[0] if initial is None else _check_initial(initial, d)
+    missed = delays > deadline
+    if isinstance(forecaster, Hold):
+        executed = _forward_fill(commands, missed, start)
+        status = np.where(missed, Status.HOLD, Status.ON_TIME).astype(np.int8)
+        return SimulationResult(executed, status)
     executed = commands.copy()
-    status = np.zeros(commands.shape[0], dtype=np.int8)
+    status = np.zeros(n, dtype=np.int8)
     lags = forecaster.history_length
-    is_hold = isinstance(forecaster, Hold)
     # on-time slots simply copy; only the misses need the sequential forecast loop
-    for i in np.flatnonzero(delays > deadline):
-        if i == 0:
-            executed[0] = start
-            status[0] = Status.HOLD
-        elif is_hold or i < lags:
-            executed[i] = executed[i - 1]
+    for i in np.flatnonzero(missed):
+        if i < lags:
+            executed[i] = executed[i - 1] if i else start
             status[i] = Status.HOLD
         else:
             executed[i] = forecaster._predict_next(executed[i - lags:i])
             status[i] = Status.FORECAST
     return SimulationResult(executed, status)
+
+
+def _forward_fill(commands: np.ndarray, missed: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Hold policy in one pass: each missed slot repeats the latest on-time command."""
+    source = np.where(missed, -1, np.arange(len(commands)))
+    latest = np.maximum.accumulate(source)
+    executed = commands[np.maximum(latest, 0)]
+    executed[latest < 0] = start
+    return executed
 
 
 def simulate(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s: float,
@@ -137,17 +162,17 @@ def simulate(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s: float,
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class RecoveryCounters:
-    """Telemetry of a :class:`RecoveryCore`."""
+    """Telemetry of a :class:`RecoveryCore`: what arrived, and what each slot executed."""
 
-    on_time: int = 0
-    late: int = 0
-    duplicate: int = 0
-    out_of_window: int = 0
-    forecast: int = 0
-    hold: int = 0
-    current_burst: int = 0
-    longest_burst: int = 0
-    by_status: dict[str, int] = field(default_factory=dict)
+    on_time: int = 0        #: slots that executed the real command
+    forecast: int = 0       #: slots that executed a forecast
+    hold: int = 0           #: slots that repeated the previous command
+    late: int = 0           #: commands refused: past the deadline or their slot already ran
+    duplicate: int = 0      #: commands refused: the same sequence number was already pending
+    out_of_window: int = 0  #: commands refused: more than ``max_ahead`` slots ahead
+    malformed: int = 0      #: commands refused: wrong shape or non-finite values
+    current_burst: int = 0  #: consecutive slots without a real command, up to now
+    longest_burst: int = 0  #: longest such run so far
 
 
 class RecoveryCore:
@@ -164,14 +189,16 @@ class RecoveryCore:
         Omega.
     deadline_s : float, optional
         Defaults to ``period_s`` (the paper's tau = 0).
-    initial : ndarray of shape (d,), optional
-        Pose before the first command; defaults to the first command received.
+    initial : array_like of shape (d,)
+        The robot's pose before the first command (read it from the driver): what a miss
+        executes before anything else has been executed. Required, so the core never invents a
+        pose for a real arm.
     max_ahead : int
         Commands more than this many slots ahead of the next slot are refused (bounds memory).
     """
 
     def __init__(self, forecaster: Forecaster, period_s: float, deadline_s: float | None = None,
-                 initial: np.ndarray | None = None, max_ahead: int = 1000) -> None:
+                 *, initial: Any, max_ahead: int = 1000) -> None:
         period = float(period_s)
         if not np.isfinite(period) or period <= 0:
             raise ConfigError(f"'period_s' must be a finite number > 0, got {period_s!r}")
@@ -181,13 +208,14 @@ class RecoveryCore:
         self.max_ahead = int(max_ahead)
         self._lags = forecaster.history_length
         self._d = forecaster.n_features_
-        self._history = np.zeros((self._lags, self._d))
+        start = _check_initial(initial, self._d)
+        # doubled ring buffer: the last R executed commands are always one contiguous slice
+        self._ring = np.zeros((2 * self._lags, self._d))
+        self._ring[:] = start
         self._executed_count = 0
         self._next_slot = 0
         self._pending: dict[int, np.ndarray] = {}
-        self._last: np.ndarray | None = None
-        if initial is not None:
-            self._last = np.array(initial, dtype=np.float64).reshape(self._d)
+        self._last_status = Status.HOLD
         self.counters = RecoveryCounters()
 
     @property
@@ -195,73 +223,71 @@ class RecoveryCore:
         """Index of the next slot ``tick`` will execute."""
         return self._next_slot
 
-    def on_command(self, seq: int, q: np.ndarray, t_s: float) -> bool:
+    def on_command(self, seq: int, q: Any, t_s: float) -> bool:
         """Offer command ``seq`` that arrived at ``t_s``; True if it will be executed.
 
-        Never raises on the hot path: stale, duplicate or far-ahead commands are counted and
-        refused.
+        Never raises on the hot path: stale, late, duplicate, far-ahead and malformed commands
+        are counted (see :class:`RecoveryCounters`) and refused. The command is copied, so the
+        caller may reuse its buffer.
         """
-        if seq < self._next_slot:
-            self.counters.late += 1
-            return False
-        if t_s - seq * self.period_s > self.deadline_s:
-            self.counters.late += 1
+        c = self.counters
+        if seq < self._next_slot or t_s - seq * self.period_s > self.deadline_s:
+            c.late += 1
             return False
         if seq in self._pending:
-            self.counters.duplicate += 1
+            c.duplicate += 1
             return False
         if seq - self._next_slot > self.max_ahead:
-            self.counters.out_of_window += 1
+            c.out_of_window += 1
             return False
-        self._pending[seq] = np.asarray(q, dtype=np.float64)
-        if self._last is None:
-            self._last = self._pending[seq].copy()
+        try:
+            command = np.array(q, dtype=np.float64)
+        except (TypeError, ValueError):
+            c.malformed += 1
+            return False
+        if command.shape != (self._d,) or not np.all(np.isfinite(command)):
+            c.malformed += 1
+            return False
+        self._pending[seq] = command
         return True
 
     def tick(self, i: int, now_s: float | None = None) -> tuple[np.ndarray, Status]:
-        """Execute slot ``i`` (slots skipped since the last tick count as misses).
+        """Execute slot ``i``; slots skipped since the last tick run first, as misses.
 
         Returns
         -------
         q_exec : ndarray of shape (d,)
         status : Status
+            For a slot that already ran, what the latest slot executed and its status.
         """
-        if i < self._next_slot:  # the slot already ran: repeat what it executed
-            return self._last_executed(), Status.HOLD
-        q_exec, status = self._last_executed(), Status.HOLD
         while self._next_slot <= i:
-            q_exec, status = self._execute_slot(self._next_slot)
-        return q_exec, status
+            self._execute_slot(self._next_slot)
+        return self._last_executed(), self._last_status
 
     def _last_executed(self) -> np.ndarray:
-        if self._executed_count:
-            return self._history[(self._executed_count - 1) % self._lags].copy()
-        return np.zeros(self._d) if self._last is None else self._last.copy()
+        return self._ring[(self._executed_count - 1) % self._lags].copy()
 
-    def _window(self) -> np.ndarray:
-        idx = np.arange(self._executed_count - self._lags, self._executed_count) % self._lags
-        return self._history[idx]
-
-    def _execute_slot(self, slot: int) -> tuple[np.ndarray, Status]:
+    def _execute_slot(self, slot: int) -> None:
         command = self._pending.pop(slot, None)
         if command is not None:
-            status = Status.ON_TIME
-            q_exec = command
+            status, q_exec = Status.ON_TIME, command
         else:
             status = _miss_status(self.forecaster, self._executed_count)
             if status is Status.FORECAST:
-                q_exec = self.forecaster._predict_next(self._window())
+                start = self._executed_count % self._lags
+                q_exec = self.forecaster._predict_next(self._ring[start:start + self._lags])
             else:
-                q_exec = self._last_executed()
-        self._record(q_exec, status)
-        self._next_slot = slot + 1
-        return q_exec.copy(), status
-
-    def _record(self, q_exec: np.ndarray, status: Status) -> None:
-        self._history[self._executed_count % self._lags] = q_exec
+                q_exec = self._ring[(self._executed_count - 1) % self._lags]
+        position = self._executed_count % self._lags
+        self._ring[position] = q_exec
+        self._ring[position + self._lags] = q_exec
         self._executed_count += 1
+        self._next_slot = slot + 1
+        self._last_status = status
+        self._count(status)
+
+    def _count(self, status: Status) -> None:
         c = self.counters
-        c.by_status[status.name] = c.by_status.get(status.name, 0) + 1
         if status is Status.ON_TIME:
             c.on_time += 1
             c.current_burst = 0

@@ -1,0 +1,26 @@
+"""Values in error messages: NumPy scalars and arrays shown as plain Python numbers and lists."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def show(value: Any) -> str:
+    """``repr(value)`` with NumPy scalars as Python numbers (``nan``, not ``np.float64(nan)``).
+
+    Arrays become lists and tuples/lists are converted element by element, so messages read
+    ``got [1.0, 2.0]`` rather than ``got array([1., 2.])``.
+    """
+    return repr(_plain(value))
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    return value
