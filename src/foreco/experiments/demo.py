@@ -171,7 +171,8 @@ def _report_text(config: DemoConfig, meta: dict[str, Any], accuracy: AccuracyRes
         f"{a.beta:.0%} of the inexperienced operator.\n",
         "## Controlled losses\n",
         f"{c.runs} runs of {c.run_duration_s:.0f} s per burst length, {c.bursts_per_run} bursts "
-        f"of exactly K consecutive lost commands per run, random windows of the whole "
+        f"of exactly K consecutive lost commands per run, each followed by at least "
+        f"{c.min_gap} delivered commands, random windows of the whole "
         f"inexperienced stream; every policy sees the same runs. Deadline: "
         f"{'one period' if c.deadline_s is None else f'{c.deadline_s * 1e3:.1f} ms'}.\n",
         "Mean end-effector RMSE per run [mm]:\n",
