@@ -93,8 +93,9 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
                                 config.controlled, show_progress)
     run_dir = _new_run_dir(Path(config.output_dir))
     meta = provenance(config)
+    draw = config.figures and _can_plot(out)
     figures = _figures(run_dir, config, accuracy, controlled, inexperienced, policies, robot,
-                       meta) if config.figures else {}
+                       meta) if draw else {}
     summary = summarise_controlled(controlled.rows)
     elapsed = time.perf_counter() - started
     report = _report_text(config, meta, accuracy, summary, figures, elapsed,
@@ -104,6 +105,16 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     print(_summary_text(summary, accuracy), file=out)
     print(f"report: {path}  ({elapsed:.1f} s)", file=out)
     return path
+
+
+def _can_plot(out) -> bool:
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        print("note: matplotlib is not installed, so the report has no figures "
+              "(pip install 'foreco[plot]')", file=out)
+        return False
+    return True
 
 
 def _new_run_dir(root: Path) -> Path:
