@@ -1,5 +1,9 @@
-"""Channels: loss processes (and, later, the IEEE 802.11 model and access-point queue)."""
+"""Channels: loss processes, IEEE 802.11 profiles (the 802.11 model and AP queue follow)."""
 
 from foreco.channel.losses import burst_losses, gilbert_elliott, independent_losses
 
 __all__ = ["burst_losses", "gilbert_elliott", "independent_losses"]
+
+from foreco.channel.profiles import IEEE80211G, IEEE80211N, PROFILES, PhyProfile, get_profile
+
+__all__ += ["IEEE80211G", "IEEE80211N", "PROFILES", "PhyProfile", "get_profile"]
