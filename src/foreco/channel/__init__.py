@@ -7,3 +7,7 @@ __all__ = ["burst_losses", "gilbert_elliott", "independent_losses"]
 from foreco.channel.profiles import IEEE80211G, IEEE80211N, PROFILES, PhyProfile, get_profile
 
 __all__ += ["IEEE80211G", "IEEE80211N", "PROFILES", "PhyProfile", "get_profile"]
+
+from foreco.channel.trace import DelayTrace, load_delay_trace, trace_delays
+
+__all__ += ["DelayTrace", "load_delay_trace", "trace_delays"]
