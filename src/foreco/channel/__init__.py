@@ -11,3 +11,14 @@ __all__ += ["IEEE80211G", "IEEE80211N", "PROFILES", "PhyProfile", "get_profile"]
 from foreco.channel.trace import DelayTrace, load_delay_trace, trace_delays
 
 __all__ += ["DelayTrace", "load_delay_trace", "trace_delays"]
+
+from foreco.channel.queue import (
+    ServiceMixture,
+    ciw_command_delays,
+    command_delays,
+    queue_delays,
+    sample_service,
+)
+
+__all__ += ["ServiceMixture", "ciw_command_delays", "command_delays", "queue_delays",
+            "sample_service"]
