@@ -76,6 +76,19 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _channel(args: argparse.Namespace) -> int:
+    from foreco.experiments.channel_report import ChannelScenario, run_channel_report
+
+    scenario = ChannelScenario(
+        profile=args.profile, n_stations=args.stations, p_if=args.p_if,
+        t_if_s=args.t_if_ms / 1e3, load=args.load, period_s=args.period_ms / 1e3,
+        queue_size=args.queue_size, transport_delay_s=args.transport_ms / 1e3,
+        deadline_s=None if args.deadline_ms is None else args.deadline_ms / 1e3,
+        shared_queue=args.shared_queue, n_commands=args.n_commands, seed=args.seed)
+    run_channel_report(scenario, args.output_dir, figure=not args.no_figure)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``foreco`` argument parser."""
     from foreco import __version__
@@ -115,6 +128,24 @@ def build_parser() -> argparse.ArgumentParser:
                        help="train on this leading fraction of the data (1.0 = all)")
     train.add_argument("-o", "--output", required=True, help="model file (.npz)")
     train.set_defaults(func=_train)
+
+    channel = sub.add_parser("channel", help="802.11 delays under interference: a_j, E_j, "
+                                             "loss, delay percentiles, on-time fraction, figure")
+    channel.add_argument("--profile", default="802.11g", help="802.11g | 802.11n")
+    channel.add_argument("--stations", type=int, default=25, help="robots sharing the channel")
+    channel.add_argument("--p-if", type=float, default=0.3, help="fraction of time the interferer is active")
+    channel.add_argument("--t-if-ms", type=float, default=10.0, help="interferer activity window [ms]")
+    channel.add_argument("--load", type=float, default=1.0, help="frames per period per station")
+    channel.add_argument("--period-ms", type=float, default=20.0, help="Omega [ms]")
+    channel.add_argument("--queue-size", type=int, default=10, help="AP buffer Q, in service included")
+    channel.add_argument("--transport-ms", type=float, default=0.0, help="transport delay D [ms]")
+    channel.add_argument("--deadline-ms", type=float, help="deadline (default: one period)")
+    channel.add_argument("--shared-queue", action="store_true", help="all robots share the AP queue")
+    channel.add_argument("--n-commands", type=int, default=50_000, help="commands to sample")
+    channel.add_argument("--seed", type=int, default=0)
+    channel.add_argument("-o", "--output-dir", help="folder for channel.json / channel.png")
+    channel.add_argument("--no-figure", action="store_true")
+    channel.set_defaults(func=_channel)
     return parser
 
 

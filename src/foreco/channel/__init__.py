@@ -1,4 +1,5 @@
-"""Channels: loss processes, IEEE 802.11 profiles (the 802.11 model and AP queue follow)."""
+"""Channels: loss processes, IEEE 802.11 profiles, the 802.11 model under interference,
+its Monte Carlo check, the access-point queue and recorded delay traces."""
 
 from foreco.channel.losses import burst_losses, gilbert_elliott, independent_losses
 
@@ -22,3 +23,14 @@ from foreco.channel.queue import (
 
 __all__ += ["ServiceMixture", "ciw_command_delays", "command_delays", "queue_delays",
             "sample_service"]
+
+from foreco.channel.ieee80211 import (
+    CapacityError,
+    ConvergenceError,
+    Ieee80211Solution,
+    ieee80211_model,
+    saturated_collision_probability,
+)
+
+__all__ += ["CapacityError", "ConvergenceError", "Ieee80211Solution", "ieee80211_model",
+            "saturated_collision_probability"]

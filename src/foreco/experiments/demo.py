@@ -77,8 +77,9 @@ def provenance(config: Any) -> dict[str, Any]:
 
 
 def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
-             out=sys.stdout) -> Path:
+             out=None) -> Path:
     """Run the demo and return the path of ``report.md``."""
+    out = sys.stdout if out is None else out
     from foreco.robot import load_robot
 
     started = time.perf_counter()

@@ -127,3 +127,43 @@ def plot_burst_trajectory(test: Trajectory, plan: ControlledRun, policies: dict[
     fig.suptitle("End-effector trajectory around a burst of lost commands"
                  + (f"\n{caption}" if caption else ""), fontsize=9)
     return _save(fig, path)
+
+
+def plot_channel(model: Any, delays_s: np.ndarray, deadline_s: float, path: Path,
+                 caption: str = "") -> Path:
+    """Left: MAC service-time law per number of retransmissions (the hyperexponential
+    branches, weighted by a_j) and the sampled end-to-end command delays; right: the a_j bars
+    with the loss probability."""
+    plt = _pyplot()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    means = np.asarray(model.mean_delay_s)
+    a = np.asarray(model.a)
+    finite = delays_s[np.isfinite(delays_s)]
+    upper = max(float(np.percentile(finite, 99.9)) if finite.size else 0.0, 5 * means.max(), deadline_s)
+    t = np.geomspace(max(means.min() / 50, 1e-6), upper, 400)
+    cmap = plt.get_cmap("viridis")
+    for j, (weight, mean) in enumerate(zip(a[:-1], means)):
+        if weight <= 0:
+            continue
+        # density of delay in log-time: a_j * t * exp(-t/E_j) / E_j
+        left.plot(t * 1e3, weight * t / mean * np.exp(-t / mean), color=cmap(j / max(1, means.size - 1)),
+                  label=f"{j} RTX (a={weight:.3g}, E={mean * 1e3:.2f} ms)")
+    if finite.size:
+        left.hist(finite * 1e3, bins=np.geomspace(t[0] * 1e3, t[-1] * 1e3, 60), density=False,
+                  weights=np.full(finite.size, 1.0 / delays_s.size) * 60 / np.log(t[-1] / t[0]),
+                  histtype="step", color="black", label="sampled command delay (queue)")
+    left.axvline(deadline_s * 1e3, color="red", ls="--", label=f"deadline {deadline_s * 1e3:g} ms")
+    left.set_xscale("log")
+    left.set_xlabel("delay [ms]")
+    left.set_ylabel("density per log-delay")
+    left.legend(fontsize=6)
+    left.grid(True, which="both", alpha=0.3)
+    labels = [str(j) for j in range(a.size - 1)] + ["lost"]
+    right.bar(labels, a, color=[cmap(j / max(1, a.size - 2)) for j in range(a.size - 1)] + ["tab:red"])
+    right.set_yscale("log")
+    right.set_xlabel("retransmissions (RTX)")
+    right.set_ylabel("probability a_j")
+    right.grid(True, axis="y", which="both", alpha=0.3)
+    fig.suptitle(f"IEEE 802.11 with interference: {getattr(model, 'n_stations', '?')} stations, "
+                 f"p_if={getattr(model, 'p_if', '?')}" + (f"\n{caption}" if caption else ""), fontsize=9)
+    return _save(fig, path)

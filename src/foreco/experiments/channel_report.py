@@ -1,0 +1,122 @@
+"""``foreco channel``: one 802.11 scenario, its retransmission law, delays and a figure
+(the paper's "impact of wireless interference, retransmissions and factory devices")."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from foreco.errors import ConfigError
+from foreco.fileio import atomic_write_text
+
+
+@dataclass(frozen=True)
+class ChannelScenario:
+    """One channel scenario: the 802.11 model, the AP queue and the robot's deadline."""
+
+    profile: str = "802.11g"
+    n_stations: int = 25
+    p_if: float = 0.3
+    t_if_s: float = 0.010
+    load: float = 1.0
+    period_s: float = 0.02
+    queue_size: int = 10
+    transport_delay_s: float = 0.0
+    deadline_s: float | None = None  # None: one period (tau = 0)
+    shared_queue: bool = False
+    n_commands: int = 50_000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.t_if_s > 0:
+            raise ConfigError(f"'t_if_s' must be > 0, got {self.t_if_s!r}")
+        if not isinstance(self.n_commands, int) or self.n_commands < 1:
+            raise ConfigError(f"'n_commands' must be an int >= 1, got {self.n_commands!r}")
+
+    @property
+    def deadline(self) -> float:
+        """The deadline in seconds (one period when not given)."""
+        return self.period_s if self.deadline_s is None else float(self.deadline_s)
+
+
+def t_if_slots(scenario: ChannelScenario) -> int:
+    """The interferer's window in backoff slots of the scenario's profile (at least 1)."""
+    from foreco.channel.profiles import get_profile
+
+    return max(1, int(round(scenario.t_if_s / get_profile(scenario.profile).slot_s)))
+
+
+def analyse_channel(scenario: ChannelScenario) -> dict[str, Any]:
+    """Solve the model, sample the delays of ``n_commands`` commands, summarise them."""
+    from foreco.channel import command_delays, ieee80211_model
+
+    model = ieee80211_model(scenario.profile, scenario.n_stations, scenario.p_if,
+                            t_if_slots(scenario), scenario.load, scenario.period_s)
+    rng = np.random.default_rng(scenario.seed)
+    delays = command_delays(model, scenario.n_commands, scenario.period_s, scenario.queue_size,
+                            scenario.transport_delay_s, rng, shared_queue=scenario.shared_queue,
+                            n_stations=scenario.n_stations)
+    delivered = delays[np.isfinite(delays)]
+    percentiles = {f"p{str(p).replace('.', '_')}_ms":
+                   float(np.percentile(delivered, p) * 1e3) if delivered.size else None
+                   for p in (50, 90, 99, 99.9)}
+    return {
+        "model": model,
+        "delays_s": delays,
+        "lost_fraction": float(np.mean(np.isinf(delays))),
+        "on_time_fraction": float(np.mean(delays <= scenario.deadline)),
+        "mean_delivered_ms": float(delivered.mean() * 1e3) if delivered.size else None,
+        **percentiles,
+    }
+
+
+def summary_text(scenario: ChannelScenario, result: dict[str, Any]) -> str:
+    """The printed report: the model's table, then the delays of the queue."""
+    lines = [result["model"].to_text(), "",
+             f"AP queue (Q = {scenario.queue_size}, {'shared by all robots' if scenario.shared_queue else 'one robot'}), "
+             f"{scenario.n_commands} commands every {scenario.period_s * 1e3:g} ms, seed {scenario.seed}:",
+             f"  lost (retry limit or buffer full)  {result['lost_fraction']:.4%}",
+             f"  on time (delay <= {scenario.deadline * 1e3:g} ms)      {result['on_time_fraction']:.4%}"]
+    if result["mean_delivered_ms"] is not None:
+        lines.append("  delivered delay  mean {mean_delivered_ms:.3f} ms, p50 {p50_ms:.3f}, "
+                     "p90 {p90_ms:.3f}, p99 {p99_ms:.3f}, p99.9 {p99_9_ms:.3f} ms".format(**result))
+    return "\n".join(lines)
+
+
+def run_channel_report(scenario: ChannelScenario, output_dir: str | Path | None = None,
+                       figure: bool = True, out=None) -> Path:
+    """Analyse ``scenario``, print the summary, write ``channel.json`` (and ``channel.png``)."""
+    out = sys.stdout if out is None else out
+    import importlib.util
+
+    from foreco.config import config_to_dict
+    from foreco.experiments.demo import provenance
+
+    result = analyse_channel(scenario)
+    text = summary_text(scenario, result)
+    folder = Path(output_dir) if output_dir else Path("results") / (
+        "channel-" + datetime.now().strftime("%Y%m%d-%H%M%S"))
+    model = result["model"]
+    payload = {**provenance(scenario), "scenario": config_to_dict(scenario),
+               "a": model.a.tolist(), "mean_delay_s": model.mean_delay_s.tolist(),
+               "loss_probability": float(model.loss_probability),
+               **{k: v for k, v in result.items() if k not in ("model", "delays_s")}}
+    atomic_write_text(folder / "channel.json", json.dumps(payload, indent=1))
+    print(text, file=out)
+    if figure and importlib.util.find_spec("matplotlib") is not None:
+        from foreco.experiments.plots import plot_channel
+
+        caption = f"foreco {payload['foreco_version']}, seed {scenario.seed}, config {payload['config_hash']}"
+        path = plot_channel(model, result["delays_s"], scenario.deadline, folder / "channel.png",
+                            caption)
+        print(f"figure: {path}", file=out)
+    elif figure:
+        print("note: matplotlib is not installed, no figure (pip install 'foreco[plot]')", file=out)
+    print(f"results: {folder / 'channel.json'}", file=out)
+    return folder

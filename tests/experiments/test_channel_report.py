@@ -1,0 +1,40 @@
+"""`foreco channel`: the printed summary, the JSON and the figure."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from foreco.cli import main
+from foreco.experiments.channel_report import ChannelScenario, analyse_channel
+
+
+def test_channel_command_prints_and_saves(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "ch"
+    assert main(["channel", "--stations", "25", "--p-if", "0.3", "--t-if-ms", "10",
+                 "--n-commands", "5000", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    for needle in ("a_j", "E_j (ms)", "loss", "on time (delay <= 20 ms)", "p99"):
+        assert needle in text
+    payload = json.loads((out / "channel.json").read_text())
+    assert len(payload["a"]) == 8 and abs(sum(payload["a"]) - 1) < 1e-9
+    assert payload["scenario"]["n_stations"] == 25 and payload["config_hash"]
+    assert 0 < payload["on_time_fraction"] < 1
+    assert (out / "channel.png").stat().st_size > 10_000
+
+
+def test_analysis_is_seeded_and_consistent():
+    scenario = ChannelScenario(n_stations=5, p_if=0.2, t_if_s=0.001, n_commands=20_000, seed=3)
+    a, b = analyse_channel(scenario), analyse_channel(scenario)
+    np.testing.assert_array_equal(a["delays_s"], b["delays_s"])
+    # losses come from the retry limit (the buffer is not the bottleneck at this load)
+    assert abs(a["lost_fraction"] - a["model"].loss_probability) < 0.01
+    assert a["on_time_fraction"] == pytest.approx(np.mean(a["delays_s"] <= 0.02))
+
+
+def test_bad_channel_arguments_are_readable(capsys):
+    assert main(["channel", "--stations", "0", "--no-figure"]) == 2
+    assert "n_stations" in capsys.readouterr().err
