@@ -77,8 +77,13 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _channel(args: argparse.Namespace) -> int:
-    from foreco.experiments.channel_report import ChannelScenario, run_channel_report
+    from foreco.experiments.channel_report import (ChannelScenario, run_channel_report,
+                                                   run_trace_report)
 
+    if args.trace:
+        deadline = None if args.deadline_ms is None else args.deadline_ms / 1e3
+        run_trace_report(args.trace, deadline, args.trace_unit)
+        return 0
     scenario = ChannelScenario(
         profile=args.profile, n_stations=args.stations, p_if=args.p_if,
         t_if_s=args.t_if_ms / 1e3, load=args.load, period_s=args.period_ms / 1e3,
@@ -145,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--seed", type=int, default=0)
     channel.add_argument("-o", "--output-dir", help="folder for channel.json / channel.png")
     channel.add_argument("--no-figure", action="store_true")
+    channel.add_argument("--trace", help="summarise a recorded send/receive CSV trace instead")
+    channel.add_argument("--trace-unit", default="s", help="time unit of the trace: s|ms|us|ns")
     channel.set_defaults(func=_channel)
     return parser
 

@@ -246,3 +246,10 @@ def test_any_valid_parameters_give_finite_probabilities(n, p_if, slots, load, pr
     assert sol.mean_delay_s[0] >= sol.profile.success_s
     assert 0 < sol.sigma_avg_s and math.isfinite(sol.loss_service_s)
     assert sol.residual <= 1e-9
+
+
+def test_non_convergence_is_a_clear_error():
+    from foreco.channel import ConvergenceError, ieee80211_model
+
+    with pytest.raises(ConvergenceError, match="converge"):
+        ieee80211_model("802.11g", 25, 0.3, 1111, max_iter=1)

@@ -296,8 +296,21 @@ def test_lemma1_tail_never_vanishes_with_losses():
     delays = command_delays(mix, 100_000, PERIOD, 10, 0.003, np.random.default_rng(4))
     inf_frac = np.isinf(delays).mean()
     assert abs(inf_frac - 0.02) < 4 * np.sqrt(0.02 * 0.98 / delays.size)
-    for k in (0.0, 0.1, 1.0, 1e3, 1e12):
-        assert np.mean(delays > k) >= inf_frac > 0.0
+    assert inf_frac > 0.0  # so P(delay > K) >= inf_frac > 0 for every K
+
+
+@pytest.mark.parametrize("p_if", [0.05, 0.3])
+def test_any_interference_makes_the_delay_unbounded(p_if):
+    # the paper's Corollary: with an interferer, the retry limit is exceeded with probability
+    # > 0, so no deadline K is met with certainty
+    from foreco.channel import ieee80211_model
+
+    model = ieee80211_model("802.11g", 25, p_if, 1111)
+    assert model.loss_probability > 0
+    delays = command_delays(model, 200_000, PERIOD, 10, 0.0, np.random.default_rng(5))
+    lost = np.isinf(delays).mean()
+    assert lost > 0
+    assert abs(lost - model.loss_probability) < 5 * np.sqrt(model.loss_probability / delays.size) + 1e-4
     # without losses and with room in the buffer, large deadlines are always met
     clean = command_delays(mixture(rho=0.05, a_loss=0.0), 100_000, PERIOD, 1000, 0.003,
                            np.random.default_rng(4))

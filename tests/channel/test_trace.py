@@ -31,6 +31,11 @@ def test_replay_wraps_and_random_start_is_seeded(tmp_path):
     np.testing.assert_array_equal(a, b)
     with pytest.raises(ConfigError, match="start"):
         trace_delays(trace, 3, start=3)
+    with pytest.raises(ConfigError, match="start"):
+        trace_delays(trace, 3, start=1.5)
+    with pytest.raises(ConfigError, match="recorded every 20 ms, not every 10 ms"):
+        trace_delays(trace, 3, period_s=0.01)
+    assert trace_delays(trace, 3, period_s=0.02).shape == (3,)
 
 
 @pytest.mark.parametrize("text, match", [
@@ -39,6 +44,7 @@ def test_replay_wraps_and_random_start_is_seeded(tmp_path):
     ("send_time,recv_time\n0,1\n0,2\n", r"row 3, column 'send_time': send times must increase"),
     ("send_time,recv_time\n0,1\n1,0.5\n", "row 3: received at 0.5 before it was sent"),
     ("send_time,recv_time\n0,1\n", "at least 2 packets"),
+    ("send_time,recv_time\n0,1\n1\n", "row 3, column 'recv_time': the row has too few fields"),
 ])
 def test_bad_traces_name_row_and_column(tmp_path, text, match):
     with pytest.raises(DataError, match=match):

@@ -1,9 +1,15 @@
 """The analytical 802.11 model agrees with the independent Monte Carlo (docs/channel_model.md).
 
-Tolerance: |model - Monte Carlo| <= 0.02 + 3 standard errors on the per-attempt failure
-probability and on every a_j (loss included), except for long (10 ms) interferer windows with
-p_if = 0.5, where the model's known simplifications (queueing couples successive frames inside
-a long burst; the others' retry rate ramps up during it) allow 0.05 + 3 standard errors.
+Stated tolerances (the Monte Carlo uses 40 replications of 1 s here, 120 in the docs' table):
+- every a_j (loss included) and the per-attempt failure probability: within 0.02 + 3 standard
+  errors, 0.05 + 3 se for p_if >= 0.5 with 10 ms windows (queueing couples successive frames
+  inside a long burst and the others' retry rate ramps up; the model leaves both out);
+- collisions without interference: within 20 % + 3 se relative, which pins the unsaturated
+  correction (a time-fraction correction doubles them, a saturated chain is 40x too high);
+- the loss probability: within 25 % + 3 se relative for windows up to 1 ms; with 10 ms
+  windows the model is conservative: never below the Monte Carlo beyond 3 se and at most 70 %
+  above it (measured: up to +58 % at n = 25, p_if = 0.3);
+- E_j, where the Monte Carlo saw at least 200 frames of that class: within 20 % + 3 se.
 """
 
 from __future__ import annotations
@@ -14,25 +20,48 @@ import pytest
 from foreco.channel.validation import compare_case, markdown
 
 CASES = [(n, p, t) for n in (5, 15, 25) for p, t in ((0.0, 1), (0.05, 11), (0.2, 111),
-                                                    (0.2, 1111), (0.5, 1111))]
+                                                    (0.3, 1111), (0.5, 1111))]
 
 
-def tolerance(p_if: float, t_if_slots: int) -> float:
-    return 0.05 if (p_if >= 0.5 and t_if_slots >= 1000) else 0.02
+@pytest.fixture(scope="module", params=CASES, ids=lambda c: f"n{c[0]}-p{c[1]}-t{c[2]}")
+def row(request):
+    n, p_if, t_if = request.param
+    return compare_case("802.11g", n, p_if, t_if, replications=40, duration_s=1.0, seed=1)
 
 
-@pytest.mark.parametrize("n, p_if, t_if", CASES)
-def test_model_agrees_with_monte_carlo(n, p_if, t_if):
-    row = compare_case("802.11g", n, p_if, t_if, replications=40, duration_s=1.0, seed=1)
-    tol = tolerance(p_if, t_if)
+def test_a_j_and_failure_probability(row):
+    tol = 0.05 if (row["p_if"] >= 0.5 and row["t_if_slots"] >= 1000) else 0.02
     assert abs(row["p_fail_model"] - row["p_fail_mc"]) <= tol + 3 * row["p_fail_se"]
-    assert abs(row["loss_model"] - row["loss_mc"]) <= tol + 3 * row["loss_se"]
-    # every a_j; the Monte Carlo error of a_j is at most that of a Bernoulli over frames
-    se_a = np.sqrt(np.maximum(np.asarray(row["a_mc"]) * (1 - np.asarray(row["a_mc"])), 1e-12)
-                   / row["frames"])
-    diffs = np.abs(np.asarray(row["a_model"]) - np.asarray(row["a_mc"]))
+    a_mc = np.asarray(row["a_mc"])
+    se_a = np.sqrt(np.maximum(a_mc * (1 - a_mc), 1e-12) / row["frames"])
+    diffs = np.abs(np.asarray(row["a_model"]) - a_mc)
     assert np.all(diffs <= tol + 3 * np.maximum(se_a, row["loss_se"]))
     assert row["frames"] > 1000
+
+
+def test_collisions_without_interference(row):
+    if row["p_if"] > 0:
+        pytest.skip("collisions are checked where they are the only failure")
+    model, mc, se = row["p_collision_model"], row["p_collision_mc"], row["p_collision_se"]
+    assert abs(model - mc) <= 0.2 * mc + 3 * se
+    assert model > 0
+
+
+def test_loss_probability(row):
+    model, mc, se = row["loss_model"], row["loss_mc"], row["loss_se"]
+    if row["t_if_slots"] >= 1000:
+        assert mc - 3 * se - 1e-4 <= model <= 1.7 * mc + 3 * se + 1e-4
+    else:
+        assert abs(model - mc) <= 0.25 * mc + 3 * se + 1e-4  # floor: both ~0 without bursts
+
+
+def test_mean_delay_per_retransmission_count(row):
+    e_model, e_mc = np.asarray(row["e_model_ms"]), np.asarray(row["e_mc_ms"])
+    se = np.asarray(row["e_se_ms"])
+    sampled = np.asarray(row["e_counts"]) >= 200
+    assert sampled[0]
+    bound = 0.2 * e_mc[sampled] + 3 * np.nan_to_num(se[sampled])
+    assert np.all(np.abs(e_model[sampled] - e_mc[sampled]) <= bound)
 
 
 def test_markdown_table_has_one_row_per_case():

@@ -38,3 +38,11 @@ def test_analysis_is_seeded_and_consistent():
 def test_bad_channel_arguments_are_readable(capsys):
     assert main(["channel", "--stations", "0", "--no-figure"]) == 2
     assert "n_stations" in capsys.readouterr().err
+
+
+def test_channel_trace_summary(tmp_path, capsys):
+    trace = tmp_path / "t.csv"
+    trace.write_text("send_time,recv_time\n0,1\n20,30\n40,\n60,60.5\n")
+    assert main(["channel", "--trace", str(trace), "--trace-unit", "ms"]) == 0
+    text = capsys.readouterr().out
+    assert "4 packets every 20 ms" in text and "25.0000%" in text and "75.0000%" in text

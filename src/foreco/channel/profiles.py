@@ -4,9 +4,11 @@ Sources: IEEE Std 802.11-2016, clause 18 (ERP-OFDM, 802.11g) and clause 19 (HT, 
 slot 9 us (short slot), SIFS 10 us, DIFS = SIFS + 2 * slot = 28 us, CWmin 15, CWmax 1023,
 short retry limit 7 (dot11ShortRetryLimit). OFDM PHY preamble + SIGNAL: 20 us (legacy, 11g);
 HT mixed-format preamble: 36 us for one spatial stream (11n). MAC header 34 bytes (24 header +
-6 QoS/addr4 slack + 4 FCS), ACK frame 14 bytes sent at the basic rate (24 Mb/s in 11g, with
+2 QoS control + 4 HT control + 4 FCS), ACK frame 14 bytes sent at the basic rate (24 Mb/s in 11g, with
 the same legacy preamble). Payload: a command of 6 joints + gripper as float64, sequence
 number and send time, plus UDP/IP/LLC headers: about 100 bytes; override it for your frames.
+Not modelled: the 6 us ERP signal extension of 2.4 GHz OFDM frames (it would add 6 us to
+every data frame and ACK; set ``preamble_s``/``ack_preamble_s`` 6 us higher to include it).
 """
 
 from __future__ import annotations

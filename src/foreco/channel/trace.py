@@ -46,7 +46,9 @@ class DelayTrace:
         return float(np.mean(np.isinf(self.delays_s)))
 
 
-def _number(text: str, path: Path, row: int, column: str) -> float:
+def _number(text: str | None, path: Path, row: int, column: str) -> float:
+    if text is None:  # csv.DictReader fills missing trailing fields with None
+        raise DataError(f"{path}: row {row}, column {column!r}: the row has too few fields")
     try:
         return float(text)
     except ValueError:
@@ -100,7 +102,10 @@ def load_delay_trace(path: str | os.PathLike[str], send_column: str = "send_time
         if not math.isfinite(sent):
             raise DataError(f"{source}: row {line}, column {send_column!r}: send time must be "
                             f"finite, got {row[send_column]!r}")
-        text = (row[recv_column] or "").strip()
+        if row[recv_column] is None:
+            raise DataError(f"{source}: row {line}, column {recv_column!r}: the row has too few "
+                            f"fields")
+        text = row[recv_column].strip()
         received = math.inf if text.lower() in _MISSING else _number(text, source, line, recv_column)
         if received < sent:
             raise DataError(f"{source}: row {line}: received at {received} before it was sent "
@@ -116,7 +121,8 @@ def load_delay_trace(path: str | os.PathLike[str], send_column: str = "send_time
 
 
 def trace_delays(trace: DelayTrace, n_commands: int, rng: np.random.Generator | None = None,
-                 start: int | None = None) -> np.ndarray:
+                 start: int | None = None, period_s: float | None = None,
+                 period_rtol: float = 0.05) -> np.ndarray:
     """Per-command delays replayed from ``trace``, wrapping around when it is shorter.
 
     Parameters
@@ -127,6 +133,9 @@ def trace_delays(trace: DelayTrace, n_commands: int, rng: np.random.Generator | 
         Draws a random starting packet (so repetitions see different stretches of the trace).
     start : int, optional
         Starting packet; default 0, or random with ``rng``.
+    period_s : float, optional
+        The command period the delays are for; a trace recorded at another period
+        (beyond ``period_rtol``) is refused, since its delays and losses would not transfer.
 
     Returns
     -------
@@ -135,9 +144,12 @@ def trace_delays(trace: DelayTrace, n_commands: int, rng: np.random.Generator | 
     """
     if isinstance(n_commands, bool) or not isinstance(n_commands, (int, np.integer)) or n_commands < 0:
         raise ConfigError(f"'n_commands' must be an int >= 0, got {n_commands!r}")
+    if period_s is not None and abs(trace.period_s / period_s - 1) > period_rtol:
+        raise ConfigError(f"the trace {trace.source!r} was recorded every {trace.period_s * 1e3:g} ms, "
+                          f"not every {period_s * 1e3:g} ms ('period_s')")
     size = trace.delays_s.size
     if start is None:
         start = int(rng.integers(size)) if rng is not None else 0
-    if not 0 <= start < size:
+    if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or not 0 <= start < size:
         raise ConfigError(f"'start' must be in [0, {size}), got {start!r}")
     return trace.delays_s[(start + np.arange(n_commands)) % size].copy()

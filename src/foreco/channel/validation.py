@@ -13,7 +13,7 @@ import numpy as np
 
 #: (p_if, t_if_slots) pairs: harmless, short pulses, ~0.1 ms, ~1 ms and ~10 ms windows
 INTERFERENCE_CASES: tuple[tuple[float, int], ...] = (
-    (0.0, 1), (0.05, 11), (0.2, 111), (0.2, 1111), (0.5, 111), (0.5, 1111))
+    (0.0, 1), (0.05, 11), (0.2, 111), (0.2, 1111), (0.3, 1111), (0.5, 111), (0.5, 1111))
 STATION_COUNTS: tuple[int, ...] = (5, 15, 25)
 
 
@@ -39,11 +39,21 @@ def compare_case(profile: str, n_stations: int, p_if: float, t_if_slots: int,
                       rng=np.random.default_rng(seed_seq), replications=replications)
     se = mc.standard_errors("batch")
     diff = np.abs(np.asarray(model.a) - np.asarray(mc.a))
+    counts = np.asarray(mc.a_counts)[:-1]
+    e_model, e_mc = np.asarray(model.mean_delay_s), np.asarray(mc.mean_delay_s)
+    # relative E_j error where the Monte Carlo has at least 200 frames of that class
+    sampled = counts >= 200
+    e_rel = np.abs(e_model[sampled] / e_mc[sampled] - 1) if sampled.any() else np.array([0.0])
     return {
         "n": n_stations, "p_if": p_if, "t_if_slots": t_if_slots,
         "t_if_ms": t_if_slots * model.profile.slot_s * 1e3,
         "p_fail_model": float(model.p_fail), "p_fail_mc": float(mc.p_fail),
         "p_fail_se": float(se["p_fail"]),
+        "p_collision_model": float(model.p_collision), "p_collision_mc": float(mc.p_collision),
+        "p_collision_se": float(se["p_collision"]),
+        "e_model_ms": (e_model * 1e3).tolist(), "e_mc_ms": (e_mc * 1e3).tolist(),
+        "e_se_ms": (np.asarray(se["mean_delay_s"]) * 1e3).tolist(),
+        "e_counts": counts.tolist(), "max_rel_e_diff": float(e_rel.max()),
         "loss_model": float(model.loss_probability), "loss_mc": float(mc.loss_probability),
         "loss_se": float(se["a"][-1]),
         "a0_model": float(model.a[0]), "a0_mc": float(mc.a[0]),
@@ -63,14 +73,16 @@ def compare_grid(profile: str = "802.11g", stations: Iterable[int] = STATION_COU
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The agreement table as Markdown."""
     head = ("| n | p_if | t_if [ms] | p_fail model | p_fail MC (± se) | loss model | "
-            "loss MC (± se) | max abs a_j diff (j) |\n|---|---|---|---|---|---|---|---|")
+            "loss MC (± se) | max abs a_j diff (j) | E_0 model / MC [ms] | max rel E_j diff |"
+            "\n|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         lines.append(
             f"| {r['n']} | {r['p_if']:g} | {r['t_if_ms']:.3g} | {r['p_fail_model']:.4f} | "
             f"{r['p_fail_mc']:.4f} ± {r['p_fail_se']:.4f} | {r['loss_model']:.4f} | "
             f"{r['loss_mc']:.4f} ± {r['loss_se']:.4f} | {r['max_abs_a_diff']:.4f} "
-            f"({'loss' if r['worst_j'] == len(r['a_model']) - 1 else r['worst_j']}) |")
+            f"({'loss' if r['worst_j'] == len(r['a_model']) - 1 else r['worst_j']}) | "
+            f"{r['e_model_ms'][0]:.3f} / {r['e_mc_ms'][0]:.3f} | {r['max_rel_e_diff']:.1%} |")
     return "\n".join(lines)
 
 

@@ -62,15 +62,19 @@ def analyse_channel(scenario: ChannelScenario) -> dict[str, Any]:
     delays = command_delays(model, scenario.n_commands, scenario.period_s, scenario.queue_size,
                             scenario.transport_delay_s, rng, shared_queue=scenario.shared_queue,
                             n_stations=scenario.n_stations)
+    return {"model": model, **delay_statistics(delays, scenario.deadline)}
+
+
+def delay_statistics(delays: np.ndarray, deadline_s: float) -> dict[str, Any]:
+    """Loss, on-time fraction and percentiles of delivered delays (any delay source)."""
     delivered = delays[np.isfinite(delays)]
     percentiles = {f"p{str(p).replace('.', '_')}_ms":
                    float(np.percentile(delivered, p) * 1e3) if delivered.size else None
                    for p in (50, 90, 99, 99.9)}
     return {
-        "model": model,
         "delays_s": delays,
         "lost_fraction": float(np.mean(np.isinf(delays))),
-        "on_time_fraction": float(np.mean(delays <= scenario.deadline)),
+        "on_time_fraction": float(np.mean(delays <= deadline_s)),
         "mean_delivered_ms": float(delivered.mean() * 1e3) if delivered.size else None,
         **percentiles,
     }
@@ -78,26 +82,47 @@ def analyse_channel(scenario: ChannelScenario) -> dict[str, Any]:
 
 def summary_text(scenario: ChannelScenario, result: dict[str, Any]) -> str:
     """The printed report: the model's table, then the delays of the queue."""
-    lines = [result["model"].to_text(), "",
-             f"AP queue (Q = {scenario.queue_size}, {'shared by all robots' if scenario.shared_queue else 'one robot'}), "
-             f"{scenario.n_commands} commands every {scenario.period_s * 1e3:g} ms, seed {scenario.seed}:",
-             f"  lost (retry limit or buffer full)  {result['lost_fraction']:.4%}",
-             f"  on time (delay <= {scenario.deadline * 1e3:g} ms)      {result['on_time_fraction']:.4%}"]
+    queue = "shared by all robots" if scenario.shared_queue else "one robot"
+    heading = (f"AP queue (Q = {scenario.queue_size}, {queue}), {scenario.n_commands} commands "
+               f"every {scenario.period_s * 1e3:g} ms, seed {scenario.seed}:")
+    return "\n".join([result["model"].to_text(), "", heading,
+                      delay_text(result, scenario.deadline)])
+
+
+def delay_text(result: dict[str, Any], deadline_s: float) -> str:
+    """Loss, on-time fraction and delivered-delay percentiles as text."""
+    lines = [f"  lost                               {result['lost_fraction']:.4%}",
+             f"  on time (delay <= {deadline_s * 1e3:g} ms)      {result['on_time_fraction']:.4%}"]
     if result["mean_delivered_ms"] is not None:
         lines.append("  delivered delay  mean {mean_delivered_ms:.3f} ms, p50 {p50_ms:.3f}, "
                      "p90 {p90_ms:.3f}, p99 {p99_ms:.3f}, p99.9 {p99_9_ms:.3f} ms".format(**result))
     return "\n".join(lines)
 
 
+def run_trace_report(path: str | Path, deadline_s: float | None = None, time_unit: str = "s",
+                     out=None) -> dict[str, Any]:
+    """``foreco channel --trace FILE``: the same delay summary for a recorded trace."""
+    from foreco.channel.trace import load_delay_trace
+
+    out = sys.stdout if out is None else out
+    trace = load_delay_trace(path, time_unit=time_unit)
+    deadline = trace.period_s if deadline_s is None else deadline_s
+    result = delay_statistics(trace.delays_s, deadline)
+    print(f"trace {trace.source}: {trace.delays_s.size} packets every "
+          f"{trace.period_s * 1e3:g} ms (median)", file=out)
+    print(delay_text(result, deadline), file=out)
+    return result
+
+
 def run_channel_report(scenario: ChannelScenario, output_dir: str | Path | None = None,
                        figure: bool = True, out=None) -> Path:
     """Analyse ``scenario``, print the summary, write ``channel.json`` (and ``channel.png``)."""
-    out = sys.stdout if out is None else out
     import importlib.util
 
     from foreco.config import config_to_dict
     from foreco.experiments.demo import provenance
 
+    out = sys.stdout if out is None else out
     result = analyse_channel(scenario)
     text = summary_text(scenario, result)
     folder = Path(output_dir) if output_dir else Path("results") / (

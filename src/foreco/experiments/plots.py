@@ -149,7 +149,7 @@ def plot_channel(model: Any, delays_s: np.ndarray, deadline_s: float, path: Path
         left.plot(t * 1e3, weight * t / mean * np.exp(-t / mean), color=cmap(j / max(1, means.size - 1)),
                   label=f"{j} RTX (a={weight:.3g}, E={mean * 1e3:.2f} ms)")
     if finite.size:
-        left.hist(finite * 1e3, bins=np.geomspace(t[0] * 1e3, t[-1] * 1e3, 60), density=False,
+        left.hist(finite * 1e3, bins=np.geomspace(t[0] * 1e3, t[-1] * 1e3, 61), density=False,
                   weights=np.full(finite.size, 1.0 / delays_s.size) * 60 / np.log(t[-1] / t[0]),
                   histtype="step", color="black", label="sampled command delay (queue)")
     left.axvline(deadline_s * 1e3, color="red", ls="--", label=f"deadline {deadline_s * 1e3:g} ms")
@@ -164,6 +164,7 @@ def plot_channel(model: Any, delays_s: np.ndarray, deadline_s: float, path: Path
     right.set_xlabel("retransmissions (RTX)")
     right.set_ylabel("probability a_j")
     right.grid(True, axis="y", which="both", alpha=0.3)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.suptitle(f"IEEE 802.11 with interference: {getattr(model, 'n_stations', '?')} stations, "
                  f"p_if={getattr(model, 'p_if', '?')}" + (f"\n{caption}" if caption else ""), fontsize=9)
     return _save(fig, path)
