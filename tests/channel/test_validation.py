@@ -39,9 +39,10 @@ def test_a_j_and_failure_probability(row):
     assert row["frames"] > 1000
 
 
-def test_collisions_without_interference(row):
-    if row["p_if"] > 0:
-        pytest.skip("collisions are checked where they are the only failure")
+@pytest.mark.parametrize("n", [5, 15, 25])
+def test_collisions_without_interference(n):
+    # collisions are checked where they are the only failure
+    row = compare_case("802.11g", n, 0.0, 1, replications=40, duration_s=1.0, seed=1)
     model, mc, se = row["p_collision_model"], row["p_collision_mc"], row["p_collision_se"]
     assert abs(model - mc) <= 0.2 * mc + 3 * se
     assert model > 0
