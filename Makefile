@@ -27,6 +27,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_var.py
 	$(PY) benchmarks/bench_fk.py
+	$(PY) benchmarks/bench_queue.py
 
 clean:
 	rm -rf $(VENV) results .cache build *.egg-info src/*.egg-info
