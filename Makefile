@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_var.py
 	$(PY) benchmarks/bench_fk.py
 	$(PY) benchmarks/bench_queue.py
+	$(PY) benchmarks/bench_recovery.py
 
 clean:
 	rm -rf $(VENV) results .cache build *.egg-info src/*.egg-info

@@ -675,10 +675,16 @@ class _Problem:
         return min(self.served_rate(ch) * attempts * env.sigma_sys_s, attempts / slots) - tau
 
 
+_MIN_ENV_SHARE = 1e-9
+
+
 def _solve(pb: _Problem, tol: float, max_iter: int) -> tuple[tuple[float, float], int, float]:
     from scipy.optimize import brentq, root
 
-    two = 0.0 < pb.p_if < 1.0
+    # two contention environments (interferer active / inactive) only when both carry weight:
+    # below 1e-9 the minor one holds under 1e-9 of the attempts and its fixed point is
+    # numerically meaningless (tau_e divides by P(e)), so it is merged into the pooled one
+    two = _MIN_ENV_SHARE < pb.p_if < 1.0 - _MIN_ENV_SHARE
     tau0, info = brentq(pb.pooled, 0.0, 1.0, xtol=max(tol, 1e-10) if two else tol,
                         rtol=4 * np.finfo(float).eps, maxiter=max_iter, full_output=True,
                         disp=False)
@@ -700,9 +706,12 @@ def _solve(pb: _Problem, tol: float, max_iter: int) -> tuple[tuple[float, float]
                    options={"xtol": 1e-13, "maxfev": 20 * max_iter})
         evals += int(sol.nfev)
         taus = (float(sol.x[0]) * scale, float(sol.x[1]) * scale)
-    new = pb.update(taus)[0]
+    if two:
+        new = pb.update(taus)[0]
+        res = max(abs(new[0] - taus[0]), abs(new[1] - taus[1]))
+    else:
+        res = abs(pb.pooled(tau0))
     evals += 1
-    res = max(abs(new[0] - taus[0]), abs(new[1] - taus[1]))
     if not (res <= 10.0 * tol + 1e-10 * max(taus) and min(taus) >= 0.0):
         raise ConvergenceError(f"802.11 model: the fixed point in tau did not converge "
                                f"(residual {res:.3g} after {evals} evaluations; {where}); "

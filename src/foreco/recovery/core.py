@@ -15,6 +15,17 @@ Policy on a miss
 Forecast from the last R *executed* commands (forecasts included, as in the paper's eq. 2);
 with fewer than R executed commands yet, hold the previous one. Before the first command the
 robot rests at ``initial`` (default: the first command of the stream).
+
+Forms and engines
+-----------------
+:class:`RecoveryCore` is the step-wise form; :func:`simulate_detailed` the batch form, with two
+engines: ``"numba"`` compiles the whole rule for forecasters whose forecast is linear in the
+window (Hold, MovingAverage, VAR; see :mod:`foreco.recovery.compiled`), ``"python"`` batches the
+forecasts of independent misses in numpy and works for every forecaster. For a linear
+forecaster every form computes the lag sum in one fixed order, so the step-wise core and both
+engines execute bit-identical trajectories; the forecast equals the forecaster's own
+``_predict_next`` up to rounding. Other forecasters are called through ``_predict_next`` (and
+``_predict_next_batch``, which must agree with it).
 """
 
 from __future__ import annotations
@@ -29,6 +40,8 @@ from foreco.data.trajectory import as_trajectory_array
 from foreco.errors import ConfigError, DataError
 from foreco.forecast.base import Forecaster, check_is_fitted
 from foreco.forecast.simple import Hold
+from foreco.recovery.compiled import (lag_sum_rows, lag_sum_step, linear_form, linear_recovery,
+                                      resolve_engine)
 
 
 class Status(IntEnum):
@@ -90,7 +103,8 @@ class SimulationResult:
 
 
 def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s: float,
-                      initial: np.ndarray | None = None) -> SimulationResult:
+                      initial: np.ndarray | None = None, *,
+                      engine: str = "auto") -> SimulationResult:
     """Run the recovery rule over a whole command stream.
 
     Parameters
@@ -106,12 +120,20 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
     initial : ndarray of shape (d,), optional
         Pose before the first command; defaults to ``q[0]`` (the arm rests where the
         operator's stream starts). :class:`RecoveryCore` needs it explicitly.
+    engine : {"auto", "numba", "python"}
+        ``"numba"`` runs the compiled kernel of :mod:`foreco.recovery.compiled`; it needs numba
+        and a forecaster with a linear one-step forecast (Hold, MovingAverage, VAR, or any
+        forecaster with ``_linear_form``). ``"python"`` is the numpy path for every forecaster.
+        ``"auto"`` picks ``"numba"`` when it can. For a linear forecaster the engines (and
+        :class:`RecoveryCore`) give bit-identical results.
 
     Returns
     -------
     SimulationResult
     """
     deadline = _check_setup(forecaster, deadline_s)
+    form = linear_form(forecaster)
+    kind = resolve_engine(engine, forecaster, form)
     commands = as_trajectory_array(q, "q")
     n, d = commands.shape
     if d != forecaster.n_features_:
@@ -124,22 +146,86 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
         raise DataError("'delays_s' must be >= 0 (inf for lost), found NaN or a negative delay")
     start = commands[0] if initial is None else _check_initial(initial, d)
     missed = delays > deadline
+    miss_status = Status.HOLD if isinstance(forecaster, Hold) else Status.FORECAST
+    if kind == "numba" and form is not None:  # resolve_engine: numba implies a linear form
+        executed, status = linear_recovery(commands, missed, start, form[0], form[1],
+                                           forecaster.history_length, miss_status)
+        return SimulationResult(executed, status)
     if isinstance(forecaster, Hold):
         executed = _forward_fill(commands, missed, start)
         status = np.where(missed, Status.HOLD, Status.ON_TIME).astype(np.int8)
         return SimulationResult(executed, status)
+    return SimulationResult(*_recover_by_depth(commands, missed, start, forecaster, form))
+
+
+def _recover_by_depth(commands: np.ndarray, missed: np.ndarray, start: np.ndarray,
+                      forecaster: Forecaster,
+                      form: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The recovery rule in numpy: forecasts batched over misses that do not depend on each other.
+
+    A forecast for missed slot i reads executed[i - R:i], so it depends on the misses at most R
+    slots before it. Split the misses (from slot R on) into clusters wherever two consecutive
+    misses are more than R slots apart: a miss then depends only on earlier misses of its own
+    cluster, and the one just before it is always among them, so its *depth* (rank in its
+    cluster) orders the work exactly. All misses of one depth are forecast in one batched call;
+    once a single cluster is left, its remaining misses run one by one. Linear forecasters use
+    the fixed-order lag sum of :mod:`foreco.recovery.compiled` (bit-identical to the kernel);
+    others their ``_predict_next_batch`` and ``_predict_next``.
+    """
     executed = commands.copy()
-    status = np.zeros(n, dtype=np.int8)
     lags = forecaster.history_length
-    # on-time slots simply copy; only the misses need the sequential forecast loop
-    for i in np.flatnonzero(missed):
-        if i < lags:
-            executed[i] = executed[i - 1] if i else start
-            status[i] = Status.HOLD
-        else:
-            executed[i] = forecaster._predict_next(executed[i - lags:i])
-            status[i] = Status.FORECAST
-    return SimulationResult(executed, status)
+    status = np.where(missed, Status.FORECAST, Status.ON_TIME).astype(np.int8)
+    for i in np.flatnonzero(missed[:lags]):  # fewer than R commands executed yet: hold
+        executed[i] = executed[i - 1] if i else start
+        status[i] = Status.HOLD
+    slots = np.flatnonzero(missed[lags:]) + lags
+    if slots.size == 0:
+        return executed, status
+    if form is None:
+        predict_batch, predict_one = _batch_predictor(forecaster), forecaster._predict_next
+    else:
+        weights, intercept = form
+        weights_t = np.ascontiguousarray(weights.T)
+
+        def predict_batch(windows: np.ndarray) -> np.ndarray:
+            return lag_sum_rows(windows, weights, intercept)
+
+        def predict_one(window: np.ndarray) -> np.ndarray:
+            return lag_sum_step(window, weights_t, intercept)
+
+    rank = np.arange(slots.size)
+    first = np.empty(slots.size, dtype=bool)
+    first[0] = True
+    np.greater(np.diff(slots), lags, out=first[1:])
+    depth = rank - np.maximum.accumulate(np.where(first, rank, 0))
+    order = np.argsort(depth, kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(depth))])
+    offsets = np.arange(-lags, 0)
+    for level in range(len(bounds) - 1):
+        chosen = slots[order[bounds[level]:bounds[level + 1]]]
+        if chosen.size == 1:  # one cluster left: its remaining misses, in slot order
+            for i in slots[order[bounds[level]:]].tolist():
+                executed[i] = predict_one(executed[i - lags:i])
+            break
+        executed[chosen] = predict_batch(executed[chosen[:, None] + offsets])
+    return executed, status
+
+
+def _defining_class(cls: type, attribute: str) -> type:
+    return next(k for k in cls.__mro__ if attribute in vars(k))
+
+
+def _batch_predictor(forecaster: Forecaster) -> Any:
+    """``_predict_next_batch`` if it belongs with ``_predict_next``, else one call per window.
+
+    A subclass that overrides only ``_predict_next`` inherits a batch method that no longer
+    agrees with it; then stack ``_predict_next`` per window, as the base class does.
+    """
+    cls = type(forecaster)
+    if issubclass(_defining_class(cls, "_predict_next_batch"),
+                  _defining_class(cls, "_predict_next")):
+        return forecaster._predict_next_batch
+    return lambda windows: Forecaster._predict_next_batch(forecaster, windows)
 
 
 def _forward_fill(commands: np.ndarray, missed: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -152,9 +238,9 @@ def _forward_fill(commands: np.ndarray, missed: np.ndarray, start: np.ndarray) -
 
 
 def simulate(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s: float,
-             initial: np.ndarray | None = None) -> np.ndarray:
+             initial: np.ndarray | None = None, *, engine: str = "auto") -> np.ndarray:
     """Executed commands, ndarray of shape (T, d); see :func:`simulate_detailed`."""
-    return simulate_detailed(q, delays_s, forecaster, deadline_s, initial).executed
+    return simulate_detailed(q, delays_s, forecaster, deadline_s, initial, engine=engine).executed
 
 
 # ---------------------------------------------------------------------------------------------
@@ -195,6 +281,11 @@ class RecoveryCore:
         pose for a real arm.
     max_ahead : int
         Commands more than this many slots ahead of the next slot are refused (bounds memory).
+
+    Notes
+    -----
+    A linear forecaster's weights are read once, here (see
+    :func:`foreco.recovery.compiled.linear_form`); refit it, and build a new core.
     """
 
     def __init__(self, forecaster: Forecaster, period_s: float, deadline_s: float | None = None,
@@ -208,6 +299,9 @@ class RecoveryCore:
         self.max_ahead = int(max_ahead)
         self._lags = forecaster.history_length
         self._d = forecaster.n_features_
+        form = linear_form(forecaster)
+        # a linear forecaster forecasts with the batch kernel's lag sum, so both round alike
+        self._linear = None if form is None else (np.ascontiguousarray(form[0].T), form[1])
         start = _check_initial(initial, self._d)
         # doubled ring buffer: the last R executed commands are always one contiguous slice
         self._ring = np.zeros((2 * self._lags, self._d))
@@ -275,7 +369,11 @@ class RecoveryCore:
             status = _miss_status(self.forecaster, self._executed_count)
             if status is Status.FORECAST:
                 start = self._executed_count % self._lags
-                q_exec = self.forecaster._predict_next(self._ring[start:start + self._lags])
+                window = self._ring[start:start + self._lags]
+                if self._linear is None:
+                    q_exec = self.forecaster._predict_next(window)
+                else:
+                    q_exec = lag_sum_step(window, *self._linear)
             else:
                 q_exec = self._ring[(self._executed_count - 1) % self._lags]
         position = self._executed_count % self._lags
