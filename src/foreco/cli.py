@@ -94,6 +94,38 @@ def _channel(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from foreco.config import load_toml_config
+    from foreco.experiments import sweep
+
+    if getattr(args, "sweep_command", None) == "report":
+        from foreco.experiments.sweep_report import write_report
+
+        print(f"report: {write_report(args.results_dir)}")
+        return 0
+    spec = load_toml_config(sweep.SweepSpec, args.config) if args.config else sweep.SweepSpec()
+    if args.quick:
+        spec = sweep.quick_spec(spec)
+    if args.scheduler and args.dask_workers:
+        raise ValueError("give either --scheduler or --dask-workers, not both")
+    output_dir = args.output_dir or f"results/sweep-{sweep.spec_hash(spec)}"
+    if args.scheduler or args.dask_workers:
+        from foreco.experiments.dask_executor import DaskExecutor
+
+        executor = DaskExecutor(address=args.scheduler, n_workers=args.dask_workers)
+    else:
+        executor = sweep.LocalExecutor(n_workers=args.workers)
+    try:
+        folder = sweep.run_sweep(spec, output_dir, executor=executor,
+                                 show_progress=not args.no_progress)
+    finally:
+        close = getattr(executor, "close", None)
+        if close is not None:
+            close()
+    print(f"sweep results: {folder}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``foreco`` argument parser."""
     from foreco import __version__
@@ -153,6 +185,23 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--trace", help="summarise a recorded send/receive CSV trace instead")
     channel.add_argument("--trace-unit", default="s", help="time unit of the trace: s|ms|us|ns")
     channel.set_defaults(func=_channel)
+
+    sweep = sub.add_parser("sweep", help="interference sweep: RMSE heatmaps over interference "
+                                         "duration x probability (Parquet + report)")
+    sweep.add_argument("--quick", action="store_true", help="small preset (well under a minute)")
+    sweep.add_argument("--config", type=Path, help="TOML file overriding SweepSpec fields")
+    sweep.add_argument("--output-dir", help="results folder (default results/sweep-<hash>); "
+                                            "rerunning the same spec resumes it")
+    sweep.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    sweep.add_argument("--scheduler", help="run on an existing Dask cluster at tcp://HOST:PORT")
+    sweep.add_argument("--dask-workers", type=int, help="start a local Dask cluster of N workers")
+    sweep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sweep.set_defaults(func=_sweep)
+    sweep_sub = sweep.add_subparsers(dest="sweep_command")
+    sweep_report = sweep_sub.add_parser("report", help="redraw figure and report.md from the "
+                                                       "Parquet of a results folder")
+    sweep_report.add_argument("results_dir", type=Path)
+    sweep_report.set_defaults(func=_sweep)
     return parser
 
 

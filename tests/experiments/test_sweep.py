@@ -1,0 +1,227 @@
+"""The interference sweep: determinism, resume, the fast RMSE, executors, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import random
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from foreco.config import load_toml_config
+from foreco.errors import ConfigError
+from foreco.experiments import sweep as sw
+from foreco.experiments.metrics import joint_rmse_rad, max_deviation_mm, rmse_mm
+from foreco.experiments.sweep import (CellTask, LocalExecutor, SweepSpec, chunk_path,
+                                      load_results, quick_spec, run_cell, run_sweep)
+
+METRICS = ["rmse_mm", "max_dev_mm", "joint_rmse_rad", "on_time_fraction", "late_fraction",
+           "lost_fraction", "longest_miss_run"]
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("data-cache"))
+
+
+@pytest.fixture(scope="module")
+def spec(cache_dir):
+    return SweepSpec(robots=(5, 25), t_if_s=(1e-3, 0.05), p_if=(0.05, 0.6), repetitions=2,
+                     n_commands=1500, cache_dir=cache_dir)
+
+
+def _rows(table):
+    return sorted(table.to_pylist(), key=lambda r: (r["cell_index"], r["repetition"],
+                                                    r["policy"]))
+
+
+class Counting:
+    """In-process executor that counts task calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def map(self, fn, tasks):
+        for task in tasks:
+            self.calls.append(task.cell_index)
+            yield fn(task)
+
+
+def test_default_grid_is_10_by_10_and_spans_slot_to_50ms():
+    spec = SweepSpec()
+    assert len(spec.t_if_s) == 10 and len(spec.p_if) == 10 and spec.n_cells == 300
+    assert spec.t_if_s[0] == 9e-6 and spec.t_if_s[-1] == 0.05
+    assert spec.p_if[0] == 0.01 and spec.p_if[-1] == 0.9
+    assert spec.repetitions == 40 and spec.policies == ("hold", "var")
+    assert spec.resolved_lags == 5 and spec.deadline == spec.period_s
+
+
+def test_spec_validates_and_loads_from_toml(tmp_path):
+    with pytest.raises(ConfigError, match="robots"):
+        SweepSpec(robots=(0,))
+    with pytest.raises(ConfigError, match="p_if"):
+        SweepSpec(p_if=(1.5,))
+    with pytest.raises(ConfigError, match="policies"):
+        SweepSpec(policies=("nope",))
+    path = tmp_path / "s.toml"
+    path.write_text("robots = [5]\np_if = [0.1, 0.2]\nrepetitions = 2\nn_commands = 500\n")
+    spec = load_toml_config(SweepSpec, path)
+    assert spec.robots == (5,) and spec.p_if == (0.1, 0.2) and spec.n_cells == 20
+    path.write_text("robotz = [5]\n")
+    with pytest.raises(ConfigError, match="robotz"):
+        load_toml_config(SweepSpec, path)
+
+
+def test_run_seeds_are_the_spawned_children(spec):
+    children = np.random.SeedSequence(spec.seed).spawn(spec.total_runs)
+    for k in (0, 3, spec.total_runs - 1):
+        assert (sw.run_seed_sequence(spec, k).generate_state(4).tolist()
+                == children[k].generate_state(4).tolist())
+    assert sw.run_index(spec, 3, 1) == 3 * spec.repetitions + 1
+
+
+def test_missed_rows_rmse_equals_full_fk(spec):
+    from foreco.channel import command_delays
+    from foreco.recovery.core import simulate_detailed
+
+    ctx = sw.sweep_context(spec)
+    model = sw.cell_model(spec, 25, 0.05, 0.6)
+    delays = command_delays(model, len(ctx.q), spec.period_s, spec.queue_size, 0.0,
+                            np.random.default_rng(1))
+    assert np.any(delays > spec.deadline)
+    for policy in ctx.policies.values():
+        executed = simulate_detailed(ctx.q, delays, policy, spec.deadline).executed
+        fast = sw.run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, spec.deadline,
+                              ctx.forward_kinematics)
+        full_xyz = ctx.forward_kinematics(executed)
+        np.testing.assert_allclose(fast["rmse_mm"], rmse_mm(ctx.ideal_xyz, full_xyz),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fast["max_dev_mm"], max_deviation_mm(ctx.ideal_xyz, full_xyz),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fast["joint_rmse_rad"], joint_rmse_rad(ctx.q, executed),
+                                   rtol=1e-12, atol=1e-15)
+
+
+def test_diverged_forecasts_are_clipped_into_joint_limits(spec):
+    ctx = sw.sweep_context(spec)
+    delays = np.zeros(len(ctx.q))
+    delays[10:13] = np.inf
+    executed = ctx.q.copy()
+    executed[10] = np.inf
+    executed[11] = np.nan
+    m = sw.run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, spec.deadline,
+                       ctx.forward_kinematics, ctx.limits)
+    assert np.isfinite(m["rmse_mm"]) and m["rmse_mm"] > 0
+    assert m["clipped_fraction"] == pytest.approx(2 / len(ctx.q))
+
+
+def test_run_metrics_without_misses_are_zero(spec):
+    ctx = sw.sweep_context(spec)
+    delays = np.zeros(len(ctx.q))
+    m = sw.run_metrics(ctx.q, ctx.ideal_xyz, ctx.q, delays, spec.deadline,
+                       ctx.forward_kinematics)
+    assert m["rmse_mm"] == 0.0 and m["on_time_fraction"] == 1.0 and m["longest_miss_run"] == 0
+
+
+def test_cell_rows_fractions_and_common_random_numbers(spec):
+    ci, rows = run_cell(CellTask(spec, spec.n_cells - 1))  # 25 robots, 50 ms, p = 0.6
+    assert ci == spec.n_cells - 1 and len(rows) == spec.repetitions * len(spec.policies)
+    for row in rows:
+        total = row["on_time_fraction"] + row["late_fraction"] + row["lost_fraction"]
+        assert total == pytest.approx(1.0, abs=1e-12)
+        assert row["longest_miss_run"] >= 1 and row["config_hash"] == sw.spec_hash(spec)
+    for rep in range(spec.repetitions):
+        hold, var = [r for r in rows if r["repetition"] == rep]
+        assert hold["policy"] == "hold" and var["policy"] == "var"
+        for key in ("on_time_fraction", "late_fraction", "lost_fraction", "longest_miss_run",
+                    "run_seed"):
+            assert hold[key] == var[key]  # the same delays for every policy
+
+
+def test_var_beats_hold_in_a_moderately_interfered_cell(spec):
+    assert spec.cell(1) == (5, 1e-3, 0.6)  # ~10 % of commands missed, short miss runs
+    _, rows = run_cell(CellTask(spec, 1))
+    hold = np.mean([r["rmse_mm"] for r in rows if r["policy"] == "hold"])
+    var = np.mean([r["rmse_mm"] for r in rows if r["policy"] == "var"])
+    assert var < hold
+
+
+def test_sweep_is_order_and_split_independent(spec, tmp_path):
+    full = run_sweep(spec, tmp_path / "full", executor=LocalExecutor(1), show_progress=False,
+                     report=False)
+    order = list(range(spec.n_cells))
+    random.Random(3).shuffle(order)
+    part = tmp_path / "part"
+    run_sweep(spec, part, executor=LocalExecutor(1), cells=order[:3], show_progress=False,
+              report=False)
+    part_rows = _rows(load_results(part))
+    assert {r["cell_index"] for r in part_rows} == set(order[:3])
+    run_sweep(spec, part, executor=LocalExecutor(1), cells=order[3:], show_progress=False,
+              report=False)
+    assert _rows(load_results(part)) == _rows(load_results(full))
+    table = load_results(full)
+    assert table.num_rows == spec.n_cells * spec.repetitions * len(spec.policies)
+    meta = json.loads(table.schema.metadata[sw.SPEC_METADATA_KEY])
+    assert meta["config_hash"] == sw.spec_hash(spec)
+    assert sw.load_spec(full) == spec
+
+
+def test_resume_recomputes_only_missing_cells_and_refuses_other_spec(spec, tmp_path):
+    out = tmp_path / "out"
+    first = Counting()
+    run_sweep(spec, out, executor=first, show_progress=False, report=False)
+    assert sorted(first.calls) == list(range(spec.n_cells))
+    before = _rows(load_results(out))
+    chunk_path(out, 2).unlink()
+    again = Counting()
+    run_sweep(spec, out, executor=again, show_progress=False, report=False)
+    assert again.calls == [2]
+    assert _rows(load_results(out)) == before
+    other = dataclasses.replace(spec, seed=1)
+    with pytest.raises(ConfigError, match="config hash"):
+        run_sweep(other, out, executor=Counting(), show_progress=False, report=False)
+    # fields that do not change numbers do not change the hash
+    assert sw.spec_hash(dataclasses.replace(spec, chunk_size=1)) == sw.spec_hash(spec)
+
+
+def test_two_local_workers_equal_in_process(spec, tmp_path):
+    small = dataclasses.replace(spec, robots=(5,))
+    one = run_sweep(small, tmp_path / "one", executor=LocalExecutor(1), show_progress=False,
+                    report=False)
+    two = run_sweep(small, tmp_path / "two", executor=LocalExecutor(2), show_progress=False,
+                    report=False)
+    assert _rows(load_results(two)) == _rows(load_results(one))
+
+
+def test_chunks_are_one_file_per_cell_with_spec_metadata(spec, tmp_path):
+    small = dataclasses.replace(spec, robots=(5,), t_if_s=(0.05,), p_if=(0.6,))
+    out = run_sweep(small, tmp_path / "o", executor=LocalExecutor(1), show_progress=False,
+                    report=False)
+    files = sorted((out / "chunks").glob("*.parquet"))
+    assert [f.name for f in files] == ["cell-0000.parquet"]
+    schema = pq.read_schema(files[0])
+    assert sw.SPEC_METADATA_KEY in schema.metadata
+    assert set(schema.names) >= {"robots", "t_if_s", "p_if", "repetition", "policy", "run_seed",
+                                 "seed", "config_hash", "foreco_version", *METRICS}
+    assert not list((out / "chunks").glob(".*.tmp"))
+
+
+def test_cli_sweep_quick_writes_chunks(tmp_path, monkeypatch, cache_dir):
+    from foreco.cli import main
+
+    tiny = SweepSpec(robots=(5,), t_if_s=(0.05,), p_if=(0.1, 0.6), repetitions=1,
+                     n_commands=600, cache_dir=cache_dir)
+    monkeypatch.setattr(sw, "quick_spec", lambda base=None: tiny)
+    out = tmp_path / "cli"
+    assert main(["sweep", "--quick", "--output-dir", str(out), "--workers", "1",
+                 "--no-progress"]) == 0
+    assert len(list((out / "chunks").glob("cell-*.parquet"))) == 2
+    assert (out / "spec.json").is_file()
+
+
+def test_quick_spec_is_small():
+    spec = quick_spec()
+    assert len(spec.robots) == 2 and spec.n_cells == 8 and spec.repetitions == 3
+    assert spec.n_commands == 3000
