@@ -84,8 +84,10 @@ def test_quick_demo_writes_a_complete_report(tmp_path):
     report = run_demo(config, show_progress=False)
     text = report.read_text()
     assert "foreco demo report" in text and "config hash" in text and "seed 0" in text
-    for name in ("accuracy.png", "controlled.png", "burst_25.png", "results.json"):
+    for name in ("accuracy.png", "controlled.png", "burst_25.png", "results.json",
+                 "sweep/report.md", "sweep/heatmaps.png"):
         assert (report.parent / name).stat().st_size > 1000
+    assert "sweep/report.md" in text
     payload = json.loads((report.parent / "results.json").read_text())
     assert payload["config"]["data"]["n_commands"] == 12_000
     # same seed, same numbers (second run reads the cached data)

@@ -42,6 +42,7 @@ class DemoConfig:
     robot: str = "niryo_one"
     output_dir: str = "results"
     figures: bool = True
+    quick_sweep: bool = True  # the interference sweep's --quick preset, in run_dir/sweep
 
     def __post_init__(self) -> None:
         missing = [p for p in self.policies if p not in self.accuracy.models]
@@ -98,14 +99,35 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     figures = _figures(run_dir, config, accuracy, controlled, inexperienced, policies, robot,
                        meta) if draw else {}
     summary = summarise_controlled(controlled.rows)
+    sweep_dir = _quick_sweep(run_dir, config, show_progress) if config.quick_sweep else None
     elapsed = time.perf_counter() - started
     report = _report_text(config, meta, accuracy, summary, figures, elapsed,
                           len(experienced), len(inexperienced))
+    if sweep_dir is not None:
+        report += (f"\n## Interference sweep (quick preset)\n\nA small 802.11 interference sweep "
+                   f"(`foreco sweep --quick`): see [sweep/report.md](sweep/report.md). The full "
+                   f"sweep is `foreco sweep`.\n")
     _write_json(run_dir / "results.json", meta, accuracy, controlled, summary)
     path = atomic_write_text(run_dir / "report.md", report)
     print(_summary_text(summary, accuracy), file=out)
     print(f"report: {path}  ({elapsed:.1f} s)", file=out)
     return path
+
+
+def _quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool) -> Path | None:
+    """The sweep's quick preset, when its dependencies (pyarrow) are installed."""
+    import importlib.util
+    import dataclasses as dc
+
+    if importlib.util.find_spec("pyarrow") is None:
+        return None
+    from foreco.experiments.sweep import LocalExecutor, quick_spec, run_sweep
+
+    spec = quick_spec()
+    spec = dc.replace(spec, seed=config.data.seed, data_seed=config.data.seed,
+                      cache_dir=config.data.cache_dir)
+    return run_sweep(spec, run_dir / "sweep", executor=LocalExecutor(n_workers=1),
+                     show_progress=show_progress, report=config.figures)
 
 
 def _can_plot(out) -> bool:
