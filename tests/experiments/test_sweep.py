@@ -225,3 +225,37 @@ def test_quick_spec_is_small():
     spec = quick_spec()
     assert len(spec.robots) == 2 and spec.n_cells == 8 and spec.repetitions == 3
     assert spec.n_commands == 3000
+
+
+def test_a_killed_sweep_resumes_and_loses_only_the_cell_in_flight(tmp_path, cache_dir):
+    """Kill a real `foreco sweep` process mid-run, rerun it, compare with a clean run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = tmp_path / "spec.toml"
+    config.write_text(
+        "robots = [5, 15, 25]\nt_if_s = [0.001, 0.01, 0.05]\np_if = [0.1, 0.6]\n"
+        f"repetitions = 2\nn_commands = 4000\ncache_dir = {cache_dir!r}\n")
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "foreco.cli", "sweep", "--config", str(config),
+               "--output-dir", str(out), "--workers", "1", "--no-progress"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    chunks = out / "chunks"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(chunks.glob("cell-*.parquet"))) < 3:
+        if process.poll() is not None:
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    done_before = len(list(chunks.glob("cell-*.parquet")))
+    assert 0 < done_before < 18, "the sweep should have been killed part-way"
+    assert subprocess.run(command, capture_output=True).returncode == 0
+    assert len(list(chunks.glob("cell-*.parquet"))) == 18
+    # a SIGKILL can leave a hidden temporary file behind, never a half-written chunk
+    clean = tmp_path / "clean"
+    assert subprocess.run([*command[:-5], "--output-dir", str(clean), "--workers", "1",
+                           "--no-progress"], capture_output=True).returncode == 0
+    assert _rows(sw.load_results(out)) == _rows(sw.load_results(clean))
