@@ -259,3 +259,25 @@ def test_a_killed_sweep_resumes_and_loses_only_the_cell_in_flight(tmp_path, cach
     assert subprocess.run([*command[:-5], "--output-dir", str(clean), "--workers", "1",
                            "--no-progress"], capture_output=True).returncode == 0
     assert _rows(sw.load_results(out)) == _rows(sw.load_results(clean))
+
+
+def test_trained_model_and_test_trajectory_files(tmp_path, cache_dir):
+    from foreco.data import save_trajectory, synthetic_operator
+    from foreco.forecast import VAR
+
+    traj = synthetic_operator("inexperienced", n_commands=1500, seed=7)
+    traj_path = save_trajectory(traj, tmp_path / "test.npz")
+    model_path = VAR(lags=3).fit(synthetic_operator("experienced", n_commands=5000, seed=8)).save(
+        tmp_path / "var.npz")
+    spec = SweepSpec(robots=(5,), t_if_s=(0.001,), p_if=(0.6,), repetitions=1, n_commands=1500,
+                     cache_dir=cache_dir, test_trajectory=str(traj_path),
+                     models=(str(model_path),))
+    context = sw.sweep_context(spec)
+    np.testing.assert_array_equal(context.q, traj.q)
+    assert context.policies["var"].history_length == 3
+    # the hash follows the file contents
+    before = sw.spec_hash(spec)
+    VAR(lags=4).fit(synthetic_operator("experienced", n_commands=5000, seed=8)).save(model_path)
+    assert sw.spec_hash(spec) != before
+    with pytest.raises(ConfigError, match="not in sweep.policies"):
+        sw._load_models(SweepSpec(policies=("hold",), models=(str(model_path),)))

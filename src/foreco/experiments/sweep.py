@@ -95,6 +95,13 @@ class SweepSpec:
         Dataset cache (does not enter the config hash).
     chunk_size : int, optional
         Rows per Parquet row group; None is one row group per cell (not hashed).
+    test_trajectory : str, optional
+        A trajectory file (any format ``foreco.data.load_trajectory`` reads; for a segmented
+        log, its longest segment) replacing the synthetic inexperienced operator.
+    models : tuple of str
+        Trained model files (``foreco train ... -o model.npz``); each replaces the policy of
+        the same registry name (e.g. a saved VAR replaces ``"var"``), which must be listed in
+        ``policies``. The files' contents enter the config hash.
     """
 
     robots: tuple[int, ...] = (5, 15, 25)
@@ -114,6 +121,8 @@ class SweepSpec:
     cache_dir: str = ".cache/foreco"
     chunk_size: int | None = None
     period_s: float = field(default=0.02)
+    test_trajectory: str | None = None
+    models: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from foreco.forecast.base import registered_forecasters
@@ -200,9 +209,20 @@ def quick_spec(base: SweepSpec | None = None) -> SweepSpec:
 
 
 def spec_hash(spec: SweepSpec) -> str:
-    """Config hash over the fields that change the numbers."""
+    """Config hash over the fields that change the numbers (input files by their contents)."""
     plain = {k: v for k, v in config_to_dict(spec).items() if k not in _NON_SCIENCE}
+    files = [f for f in (spec.test_trajectory, *spec.models) if f]
+    plain["input_sha256"] = [_file_digest(f) for f in files]
     return config_hash(plain)
+
+
+def _file_digest(path: str) -> str:
+    import hashlib
+
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise ConfigError(f"sweep: cannot read input file {path!r}: {exc}") from exc
 
 
 def spec_json(spec: SweepSpec) -> str:
@@ -259,13 +279,35 @@ def _build_context(spec: SweepSpec) -> SweepContext:
                          cache_dir=spec.cache_dir)
     experienced, inexperienced = operator_datasets(data, show_progress=False)
     train = experienced.split(spec.alpha)[0] if spec.alpha < 1.0 else experienced
-    q = np.ascontiguousarray(inexperienced.q[:spec.n_commands or len(inexperienced)],
-                             dtype=np.float64)
-    policies = {name: build_model(name, spec.resolved_lags).fit(train) for name in spec.policies}
+    test = _load_test_trajectory(spec.test_trajectory) if spec.test_trajectory else inexperienced
+    q = np.ascontiguousarray(test.q[:spec.n_commands or len(test)], dtype=np.float64)
+    loaded = _load_models(spec)
+    policies = {name: loaded[name] if name in loaded
+                else build_model(name, spec.resolved_lags).fit(train) for name in spec.policies}
     robot = load_robot("niryo_one")
     fk = robot.forward_kinematics
     return SweepContext(q, np.asarray(fk(q)), policies, fk,
                         (np.asarray(robot.lower, float), np.asarray(robot.upper, float)))
+
+
+def _load_test_trajectory(path: str):
+    from foreco.data import load_trajectory
+
+    loaded = load_trajectory(path)
+    return max(loaded, key=len) if isinstance(loaded, list) else loaded
+
+
+def _load_models(spec: SweepSpec) -> dict[str, Any]:
+    from foreco.forecast import load_forecaster
+
+    models = {}
+    for path in spec.models:
+        model = load_forecaster(path)
+        if model.name not in spec.policies:
+            raise ConfigError(f"sweep.models: {path!r} holds a {model.name!r} model, which is "
+                              f"not in sweep.policies {list(spec.policies)}")
+        models[model.name] = model
+    return models
 
 
 # ---------------------------------------------------------------------------------------------
