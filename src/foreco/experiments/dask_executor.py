@@ -122,7 +122,7 @@ class DaskExecutor:
         n_workers = self.n_workers if self.n_workers is not None else (os.cpu_count() or 1)
         self._cluster = distributed.LocalCluster(
             n_workers=n_workers, threads_per_worker=self.threads_per_worker, host="127.0.0.1",
-            processes=True, dashboard_address=None)
+            processes=True, dashboard_address="127.0.0.1:0")  # loopback, any free port
         try:
             self._client = distributed.Client(self._cluster)
         except BaseException:
