@@ -281,3 +281,13 @@ def test_trained_model_and_test_trajectory_files(tmp_path, cache_dir):
     assert sw.spec_hash(spec) != before
     with pytest.raises(ConfigError, match="not in sweep.policies"):
         sw._load_models(SweepSpec(policies=("hold",), models=(str(model_path),)))
+
+
+def test_missing_pyarrow_is_a_readable_setup_error(monkeypatch, tmp_path):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pyarrow" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"pip install 'foreco\[sweep\]'"):
+        sw.run_sweep(quick_spec(), tmp_path / "out", show_progress=False)

@@ -501,8 +501,18 @@ def pending_cells(spec: SweepSpec, output_dir: str | Path,
     return [int(c) for c in wanted if not chunk_path(output_dir, c).is_file()]
 
 
+def require_pyarrow() -> None:
+    """Fail at set-up with the extra to install when pyarrow (the results store) is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec("pyarrow") is None:
+        raise ConfigError("the sweep stores its results as Parquet and needs pyarrow: "
+                          "pip install 'foreco[sweep]'")
+
+
 def load_results(output_dir: str | Path):
     """Every finished cell as one ``pyarrow.Table``, in cell order (spec in the metadata)."""
+    require_pyarrow()
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -539,6 +549,7 @@ def run_sweep(spec: SweepSpec, output_dir: str | Path, executor: Any = None,
     report : bool
         Afterwards call ``foreco.experiments.sweep_report.write_report`` if it exists.
     """
+    require_pyarrow()
     import sys
 
     from foreco.experiments.progress import progress_bar

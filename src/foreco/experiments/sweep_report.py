@@ -80,6 +80,9 @@ def read_results(folder: str | Path) -> Any:
         If ``folder`` is not a folder, holds no chunk, a chunk cannot be read or lacks a
         required column (the message names the file and the columns).
     """
+    from foreco.experiments.sweep import require_pyarrow
+
+    require_pyarrow()
     import pyarrow as pa
     import pyarrow.parquet as pq
 
