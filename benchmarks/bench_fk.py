@@ -7,10 +7,10 @@ batch API), on a subsample; both are reported as configurations per second, with
 from __future__ import annotations
 
 import argparse
-import time
 from importlib import resources
 
 import numpy as np
+from timing import timed
 
 
 def main() -> None:
@@ -27,7 +27,7 @@ def main() -> None:
     robot = load_robot("niryo_one")
     rng = np.random.default_rng(args.seed)
     q = rng.uniform(robot.lower, robot.upper, size=(args.n, robot.n_joints))
-    best = min(_timed(lambda: robot.forward_kinematics(q)) for _ in range(5))
+    best = min(timed(lambda: robot.forward_kinematics(q)) for _ in range(5))
 
     urdf = resources.files("foreco.robot") / "models" / "niryo_one.urdf"
     with resources.as_file(urdf) as path:
@@ -36,18 +36,12 @@ def main() -> None:
     sub = q[:args.n_baseline]
     full = np.zeros((len(sub), 8))
     full[:, 1:7] = sub
-    t_ref = _timed(lambda: [chain.forward_kinematics(row) for row in full])
+    t_ref = timed(lambda: [chain.forward_kinematics(row) for row in full])
     ours_rate, ref_rate = args.n / best, len(sub) / t_ref
     print(f"foreco batch FK: {args.n} configurations in {best * 1e3:.1f} ms "
           f"({ours_rate:,.0f}/s, best of 5)")
     print(f"ikpy per-configuration FK: {len(sub)} in {t_ref:.2f} s ({ref_rate:,.0f}/s)")
     print(f"ratio foreco/ikpy: {ours_rate / ref_rate:.0f}x")
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

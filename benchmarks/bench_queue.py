@@ -18,9 +18,10 @@ from __future__ import annotations
 import argparse
 import platform
 import time
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
+from timing import best_of
 
 
 def builtin_mixture(p_fail: float = 0.3) -> Any:
@@ -53,15 +54,6 @@ def model_or_builtin() -> tuple[Any, str]:
         return model, "ieee80211_model(802.11g, n=25, p_if=0.3, T_if=10 ms)"
     except Exception as exc:  # noqa: BLE001 - the model is optional here; say why it was skipped
         return builtin_mixture(), f"built-in 802.11g mixture (p_fail=0.3; no model: {exc!r})"
-
-
-def best_of(fn: Callable[[], Any], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:

@@ -14,6 +14,7 @@ import platform
 import time
 
 import numpy as np
+from timing import timed
 
 
 def _time_calls(fn, n: int) -> np.ndarray:
@@ -45,8 +46,8 @@ def main() -> None:
           f"{np.__version__}, Python {platform.python_version()}; data {y.shape}, R={args.lags}, "
           f"seed {args.seed}")
 
-    fit_ours = np.array([_timed(lambda: VAR(lags=args.lags).fit(y)) for _ in range(args.repeats)])
-    fit_sm = np.array([_timed(lambda: StatsmodelsVAR(y).fit(args.lags, trend="c"))
+    fit_ours = np.array([timed(lambda: VAR(lags=args.lags).fit(y)) for _ in range(args.repeats)])
+    fit_sm = np.array([timed(lambda: StatsmodelsVAR(y).fit(args.lags, trend="c"))
                        for _ in range(args.repeats)])
     ours = VAR(lags=args.lags).fit(y)
     ref = StatsmodelsVAR(y).fit(args.lags, trend="c")
@@ -71,12 +72,6 @@ def main() -> None:
                     ("foreco recovery hot path", hot_t)):
         print(f"  {name:28s}{np.median(t):10.2f}{np.percentile(t, 99):10.2f}"
               f"{np.median(sm_t) / np.median(t):10.1f}x{np.percentile(sm_t, 99) / np.percentile(t, 99):10.1f}x")
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

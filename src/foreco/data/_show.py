@@ -24,3 +24,18 @@ def _plain(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return type(value)(_plain(v) for v in value)
     return value
+
+
+def positive_number(value: Any, name: str) -> float:
+    """``value`` as a finite float > 0, or a ConfigError naming ``name`` and the value."""
+    import math
+
+    from foreco.errors import ConfigError
+
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"'{name}' must be a finite number > 0, got {show(value)}") from None
+    if not math.isfinite(number) or number <= 0:
+        raise ConfigError(f"'{name}' must be a finite number > 0, got {show(value)}")
+    return number

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from foreco.data._show import show
+from foreco.data._show import positive_number, show
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError, DataError
 
@@ -15,13 +15,7 @@ __all__ = ["resample", "resample_times", "uniform_grid"]
 
 
 def _check_period(period_s: Any) -> float:
-    try:
-        period = float(period_s)
-    except (TypeError, ValueError):
-        raise ConfigError(f"'period_s' must be a finite number > 0, got {show(period_s)}") from None
-    if not math.isfinite(period) or period <= 0:
-        raise ConfigError(f"'period_s' must be a finite number > 0, got {show(period_s)}")
-    return period
+    return positive_number(period_s, "period_s")
 
 
 def uniform_grid(start_s: float, stop_s: float, period_s: float) -> np.ndarray:

@@ -55,7 +55,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from foreco.data._show import show
+from foreco.data._show import positive_number, show
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 
@@ -197,13 +197,7 @@ def _resolve_profile(profile: str | OperatorProfile) -> OperatorProfile:
 
 
 def _positive(value: Any, name: str) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"'{name}' must be a finite number > 0, got {show(value)}") from None
-    if not math.isfinite(number) or number <= 0:
-        raise ConfigError(f"'{name}' must be a finite number > 0, got {show(value)}")
-    return number
+    return positive_number(value, name)
 
 
 def _per_joint(value: Any, name: str, d: int) -> np.ndarray:
