@@ -69,6 +69,9 @@ class Forecaster:
     _param_names: ClassVar[tuple[str, ...]] = ()
     #: names of learned array attributes, saved with the model
     _state_names: ClassVar[tuple[str, ...]] = ()
+    #: True for models that keep learning from the real commands while they arrive: the
+    #: recovery core then calls :meth:`observe` on every on-time command (on its own copy)
+    online: ClassVar[bool] = False
     n_features_: int = 0
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -177,6 +180,14 @@ class Forecaster:
         and must be a pure function of ``window`` and the learned state.
         """
         raise NotImplementedError
+
+    def observe(self, window: np.ndarray, actual: np.ndarray) -> None:
+        """Learn from one real command ``actual`` (d,) that followed ``window`` (R, d).
+
+        Offline models ignore it. Online models (``online = True``) update their learned state;
+        the recovery core calls this on its own copy of the model, once per on-time command
+        with R commands of history, so runs from the same fitted model give the same numbers.
+        """
 
     def _after_load(self) -> None:
         """Rebuild derived state after :func:`load_forecaster` restored the learned arrays."""

@@ -2,12 +2,21 @@
 
 from foreco.recovery.core import (
     RecoveryCore,
-    RecoveryCounters,
     SimulationResult,
-    Status,
+    arrival_slots,
     simulate,
     simulate_detailed,
 )
+from foreco.recovery.policy import (
+    Fade,
+    JointLimits,
+    Piggyback,
+    RecoveryPolicy,
+    Rejoin,
+    policy_from_mapping,
+)
+from foreco.recovery.stream import RecoveryCounters, RecoveryStream, Status
 
-__all__ = ["RecoveryCore", "RecoveryCounters", "SimulationResult", "Status", "simulate",
-           "simulate_detailed"]
+__all__ = ["Fade", "JointLimits", "Piggyback", "RecoveryCore", "RecoveryCounters",
+           "RecoveryPolicy", "RecoveryStream", "Rejoin", "SimulationResult", "Status",
+           "arrival_slots", "policy_from_mapping", "simulate", "simulate_detailed"]

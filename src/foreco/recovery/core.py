@@ -30,8 +30,7 @@ engines execute bit-identical trajectories; the forecast equals the forecaster's
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from enum import IntEnum
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,15 +41,8 @@ from foreco.forecast.base import Forecaster, check_is_fitted
 from foreco.forecast.simple import Hold
 from foreco.recovery.compiled import (lag_sum_rows, lag_sum_step, linear_form, linear_recovery,
                                       resolve_engine)
-
-
-class Status(IntEnum):
-    """What the robot executed in a slot."""
-
-    ON_TIME = 0   #: the real command arrived within the deadline
-    FORECAST = 1  #: a forecast was injected
-    HOLD = 2      #: the previous command was repeated
-    STOPPED = 3   #: the policy stopped the arm (reserved for bounded-horizon policies)
+from foreco.recovery.policy import LimitClamp, RecoveryPolicy, sender_forecasts
+from foreco.recovery.stream import RecoveryCounters, RecoveryStream, Status, miss_status
 
 
 def _check_setup(forecaster: Forecaster, deadline_s: float) -> float:
@@ -71,12 +63,6 @@ def _check_initial(initial: Any, d: int) -> np.ndarray:
     if start.shape != (d,) or not np.all(np.isfinite(start)):
         raise ConfigError(f"'initial' must be {d} finite joint values, got {initial!r}")
     return start
-
-
-def _miss_status(forecaster: Forecaster, executed_count: int) -> Status:
-    if isinstance(forecaster, Hold) or executed_count < forecaster.history_length:
-        return Status.HOLD
-    return Status.FORECAST
 
 
 # ---------------------------------------------------------------------------------------------
@@ -103,8 +89,10 @@ class SimulationResult:
 
 
 def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s: float,
-                      initial: np.ndarray | None = None, *,
-                      engine: str = "auto") -> SimulationResult:
+                      initial: np.ndarray | None = None, *, engine: str = "auto",
+                      policy: RecoveryPolicy | None = None,
+                      period_s: float | None = None,
+                      sender: Forecaster | None = None) -> SimulationResult:
     """Run the recovery rule over a whole command stream.
 
     Parameters
@@ -125,15 +113,25 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
         and a forecaster with a linear one-step forecast (Hold, MovingAverage, VAR, or any
         forecaster with ``_linear_form``). ``"python"`` is the numpy path for every forecaster.
         ``"auto"`` picks ``"numba"`` when it can. For a linear forecaster the engines (and
-        :class:`RecoveryCore`) give bit-identical results.
+        :class:`RecoveryCore`) give bit-identical results. With an active ``policy`` the
+        slots run through :class:`~foreco.recovery.stream.RecoveryStream` (``"auto"`` or
+        ``"python"``; undisturbed on-time stretches are copied in blocks).
+    policy : RecoveryPolicy, optional
+        Policy switches (:mod:`foreco.recovery.policy`); default: the paper's rule.
+    period_s : float, optional
+        Omega; needed with an active policy (arrival slots of late commands, velocities).
+    sender : Forecaster, optional
+        The sender's model for piggybacked forecasts (default: ``forecaster``).
 
     Returns
     -------
     SimulationResult
     """
     deadline = _check_setup(forecaster, deadline_s)
-    form = linear_form(forecaster)
+    form = None if forecaster.online else linear_form(forecaster)
     kind = resolve_engine(engine, forecaster, form)
+    if policy is not None and not isinstance(policy, RecoveryPolicy):
+        raise ConfigError(f"'policy' must be a RecoveryPolicy, got {policy!r}")
     commands = as_trajectory_array(q, "q")
     n, d = commands.shape
     if d != forecaster.n_features_:
@@ -145,6 +143,12 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
     if np.any(np.isnan(delays)) or np.any(delays < 0):
         raise DataError("'delays_s' must be >= 0 (inf for lost), found NaN or a negative delay")
     start = commands[0] if initial is None else _check_initial(initial, d)
+    if (policy is not None and not policy.is_plain) or forecaster.online:
+        if engine == "numba":
+            raise ConfigError("'engine' is 'numba' but the compiled kernel runs the plain rule "
+                              "of an offline forecaster only; use engine='auto' or 'python'")
+        return _simulate_policy(commands, delays, forecaster, deadline, start, policy,
+                                _check_period(period_s), sender)
     missed = delays > deadline
     miss_status = Status.HOLD if isinstance(forecaster, Hold) else Status.FORECAST
     if kind == "numba" and form is not None:  # resolve_engine: numba implies a linear form
@@ -238,29 +242,111 @@ def _forward_fill(commands: np.ndarray, missed: np.ndarray, start: np.ndarray) -
 
 
 def simulate(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s: float,
-             initial: np.ndarray | None = None, *, engine: str = "auto") -> np.ndarray:
-    """Executed commands, ndarray of shape (T, d); see :func:`simulate_detailed`."""
-    return simulate_detailed(q, delays_s, forecaster, deadline_s, initial, engine=engine).executed
+             initial: np.ndarray | None = None, **options: Any) -> np.ndarray:
+    """Executed commands, ndarray of shape (T, d); see :func:`simulate_detailed` for
+    ``options`` (engine, policy, period_s, sender)."""
+    return simulate_detailed(q, delays_s, forecaster, deadline_s, initial, **options).executed
+
+
+def _check_period(period_s: Any) -> float:
+    if period_s is None:
+        raise ConfigError("'period_s' is needed with an active policy or an online forecaster")
+    period = float(period_s)
+    if not np.isfinite(period) or period <= 0:
+        raise ConfigError(f"'period_s' must be a finite number > 0, got {period_s!r}")
+    return period
+
+
+def arrival_slots(delays: np.ndarray, deadline: float, period: float) -> np.ndarray:
+    """First slot by whose time each command has arrived: ``min i >= j`` with
+    ``j * period + delay_j <= i * period + deadline`` (the comparison the step-wise core makes);
+    ``-1`` for lost commands (``inf``). An on-time command's slot is its own."""
+    n = len(delays)
+    sent = np.arange(n) * period
+    arrival = sent + delays
+    finite = np.isfinite(arrival)
+    guess = np.zeros(n)
+    guess[finite] = np.ceil((arrival[finite] - deadline) / period)
+    slots = np.where(finite, guess, -1).astype(np.int64)
+    # the division rounds; settle each slot on the exact comparison, one step either way
+    for _ in range(2):
+        early = finite & (arrival > slots * period + deadline)
+        slots[early] += 1
+        late = finite & (arrival <= (slots - 1) * period + deadline)
+        slots[late] -= 1
+    return np.where(finite, np.maximum(slots, np.arange(n)), -1)
+
+
+def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forecaster,
+                     deadline: float, start: np.ndarray, policy: RecoveryPolicy, period: float,
+                     sender: Forecaster | None) -> SimulationResult:
+    """The batch form of the policy rule: a :class:`RecoveryStream` fed slot by slot, in the
+    order the step-wise core sees events (late arrivals due by a slot, then the slot, then the
+    slot's own piggybacked forecast); stretches of on-time commands that need no policy action
+    are copied in one block."""
+    n, d = commands.shape
+    stream = RecoveryStream(forecaster, start, period, policy)
+    if policy.piggyback is not None:
+        model, steps = sender or forecaster, policy.piggyback.steps
+        stream.piggy_source = lambda seq: sender_forecasts(model, commands, seq, steps)
+    missed = delays > deadline
+    arrivals = arrival_slots(delays, deadline, period)
+    late = np.flatnonzero(missed & (arrivals >= 0))
+    late = late[np.argsort(arrivals[late], kind="stable")]
+    late_slots = arrivals[late]
+    blocked = missed.copy()
+    blocked[late_slots[late_slots < n]] = True  # slots where a late command lands
+    if policy.limits is not None:
+        blocked |= ~_within_limits(commands, start, policy, period)
+    executed = np.empty_like(commands)
+    status = np.empty(n, dtype=np.int8)
+    next_stop = _next_true(blocked)
+    cursor, i = 0, 0
+    while i < n:
+        while cursor < len(late) and late_slots[cursor] <= i:
+            seq = int(late[cursor])
+            stream.resync(seq, commands[seq])
+            stream.offer_piggyback(seq)
+            cursor += 1
+        if not blocked[i] and stream.settled:
+            end = next_stop[i]
+            stream.pass_through(commands[i:end])
+            executed[i:end] = commands[i:end]
+            status[i:end] = Status.ON_TIME
+            stream.offer_piggyback(end - 1)
+            i = end
+            continue
+        q_exec, slot_status = stream.execute(None if missed[i] else commands[i])
+        executed[i] = q_exec
+        status[i] = slot_status
+        if not missed[i]:
+            stream.offer_piggyback(i)
+        i += 1
+    return SimulationResult(executed, status)
+
+
+def _next_true(flags: np.ndarray) -> np.ndarray:
+    """``out[i]`` = smallest ``j >= i`` with ``flags[j]`` (``len(flags)`` if none)."""
+    n = len(flags)
+    index = np.where(flags, np.arange(n), n)
+    return np.minimum.accumulate(index[::-1])[::-1]
+
+
+def _within_limits(commands: np.ndarray, start: np.ndarray, policy: RecoveryPolicy,
+                   period: float) -> np.ndarray:
+    """Per slot: would the limits leave this command unchanged after the two commands before
+    it (the state of a stream that executed them verbatim)? Same arithmetic as the stream."""
+    clamp = LimitClamp(policy.limits, period)
+    padded = np.vstack([start, start, commands])
+    allowed = clamp(commands, padded[1:-1], padded[:-2])
+    return np.all(allowed == commands, axis=1)
+
+
 
 
 # ---------------------------------------------------------------------------------------------
 # step-wise form
 # ---------------------------------------------------------------------------------------------
-@dataclass
-class RecoveryCounters:
-    """Telemetry of a :class:`RecoveryCore`: what arrived, and what each slot executed."""
-
-    on_time: int = 0        #: slots that executed the real command
-    forecast: int = 0       #: slots that executed a forecast
-    hold: int = 0           #: slots that repeated the previous command
-    late: int = 0           #: commands refused: past the deadline or their slot already ran
-    duplicate: int = 0      #: commands refused: the same sequence number was already pending
-    out_of_window: int = 0  #: commands refused: more than ``max_ahead`` slots ahead
-    malformed: int = 0      #: commands refused: wrong shape or non-finite values
-    current_burst: int = 0  #: consecutive slots without a real command, up to now
-    longest_burst: int = 0  #: longest such run so far
-
-
 class RecoveryCore:
     """Step-wise FoReCo: ``on_command`` when a packet arrives, ``tick`` once per period.
 
@@ -281,6 +367,8 @@ class RecoveryCore:
         pose for a real arm.
     max_ahead : int
         Commands more than this many slots ahead of the next slot are refused (bounds memory).
+    policy : RecoveryPolicy, optional
+        Policy switches (:mod:`foreco.recovery.policy`); default: the paper's rule.
 
     Notes
     -----
@@ -289,61 +377,84 @@ class RecoveryCore:
     """
 
     def __init__(self, forecaster: Forecaster, period_s: float, deadline_s: float | None = None,
-                 *, initial: Any, max_ahead: int = 1000) -> None:
-        period = float(period_s)
-        if not np.isfinite(period) or period <= 0:
-            raise ConfigError(f"'period_s' must be a finite number > 0, got {period_s!r}")
+                 *, initial: Any, max_ahead: int = 1000,
+                 policy: RecoveryPolicy | None = None) -> None:
+        period = _check_period(period_s)
         self.deadline_s = _check_setup(forecaster, period if deadline_s is None else deadline_s)
-        self.forecaster = forecaster
+        if policy is not None and not isinstance(policy, RecoveryPolicy):
+            raise ConfigError(f"'policy' must be a RecoveryPolicy, got {policy!r}")
+        self.policy = policy or RecoveryPolicy()
         self.period_s = period
         self.max_ahead = int(max_ahead)
-        self._lags = forecaster.history_length
         self._d = forecaster.n_features_
-        form = linear_form(forecaster)
-        # a linear forecaster forecasts with the batch kernel's lag sum, so both round alike
-        self._linear = None if form is None else (np.ascontiguousarray(form[0].T), form[1])
         start = _check_initial(initial, self._d)
-        # doubled ring buffer: the last R executed commands are always one contiguous slice
-        self._ring = np.zeros((2 * self._lags, self._d))
-        self._ring[:] = start
-        self._executed_count = 0
-        self._next_slot = 0
-        self._pending: dict[int, np.ndarray] = {}
+        self._stream = RecoveryStream(forecaster, start, period, self.policy)
+        self.forecaster = self._stream.forecaster
+        self._pending: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
+        # late commands kept for resync and piggyback: (arrival time, seq, command, forecast)
+        self._late: list[tuple[float, int, np.ndarray, np.ndarray | None]] = []
+        self._keep_late = self.policy.resync or self.policy.piggyback is not None
         self._last_status = Status.HOLD
-        self.counters = RecoveryCounters()
+
+    @property
+    def counters(self) -> RecoveryCounters:
+        """Telemetry (:class:`~foreco.recovery.stream.RecoveryCounters`)."""
+        return self._stream.counters
 
     @property
     def next_slot(self) -> int:
         """Index of the next slot ``tick`` will execute."""
-        return self._next_slot
+        return self._stream.slot
 
-    def on_command(self, seq: int, q: Any, t_s: float) -> bool:
+    def on_command(self, seq: int, q: Any, t_s: float, forecast: Any = None) -> bool:
         """Offer command ``seq`` that arrived at ``t_s``; True if it will be executed.
 
+        ``forecast`` (steps, d) is the sender's piggybacked forecast for ``seq + 1, ...``.
         Never raises on the hot path: stale, late, duplicate, far-ahead and malformed commands
-        are counted (see :class:`RecoveryCounters`) and refused. The command is copied, so the
-        caller may reuse its buffer.
+        are counted (see :class:`RecoveryCounters`) and refused (a late one is still kept for
+        resync and piggyback when those switches are on). The command is copied, so the caller
+        may reuse its buffer.
         """
         c = self.counters
-        if seq < self._next_slot or t_s - seq * self.period_s > self.deadline_s:
+        command = self._valid(q)
+        if command is None:
+            c.malformed += 1
+            return False
+        extra = self._valid_forecast(forecast)
+        next_slot = self._stream.slot
+        if seq < next_slot or t_s - seq * self.period_s > self.deadline_s:
             c.late += 1
+            if self._keep_late and seq >= next_slot - self._stream._lags - self.max_ahead:
+                self._late.append((float(t_s), int(seq), command, extra))
             return False
         if seq in self._pending:
             c.duplicate += 1
             return False
-        if seq - self._next_slot > self.max_ahead:
+        if seq - next_slot > self.max_ahead:
             c.out_of_window += 1
             return False
+        self._pending[seq] = (command, extra)
+        return True
+
+    def _valid(self, q: Any) -> np.ndarray | None:
         try:
             command = np.array(q, dtype=np.float64)
         except (TypeError, ValueError):
-            c.malformed += 1
-            return False
+            return None
         if command.shape != (self._d,) or not np.all(np.isfinite(command)):
-            c.malformed += 1
-            return False
-        self._pending[seq] = command
-        return True
+            return None
+        return command
+
+    def _valid_forecast(self, forecast: Any) -> np.ndarray | None:
+        if forecast is None or self.policy.piggyback is None:
+            return None
+        try:
+            values = np.array(forecast, dtype=np.float64)
+        except (TypeError, ValueError):
+            return None
+        if values.ndim != 2 or values.shape[1] != self._d or not np.all(np.isfinite(values)):
+            return None
+        return values
 
     def tick(self, i: int, now_s: float | None = None) -> tuple[np.ndarray, Status]:
         """Execute slot ``i``; slots skipped since the last tick run first, as misses.
@@ -354,45 +465,27 @@ class RecoveryCore:
         status : Status
             For a slot that already ran, what the latest slot executed and its status.
         """
-        while self._next_slot <= i:
-            self._execute_slot(self._next_slot)
-        return self._last_executed(), self._last_status
-
-    def _last_executed(self) -> np.ndarray:
-        return self._ring[(self._executed_count - 1) % self._lags].copy()
+        while self._stream.slot <= i:
+            self._execute_slot(self._stream.slot)
+        return self._stream.last_executed, self._last_status
 
     def _execute_slot(self, slot: int) -> None:
-        command = self._pending.pop(slot, None)
-        if command is not None:
-            status, q_exec = Status.ON_TIME, command
-        else:
-            status = _miss_status(self.forecaster, self._executed_count)
-            if status is Status.FORECAST:
-                start = self._executed_count % self._lags
-                window = self._ring[start:start + self._lags]
-                if self._linear is None:
-                    q_exec = self.forecaster._predict_next(window)
-                else:
-                    q_exec = lag_sum_step(window, *self._linear)
-            else:
-                q_exec = self._ring[(self._executed_count - 1) % self._lags]
-        position = self._executed_count % self._lags
-        self._ring[position] = q_exec
-        self._ring[position + self._lags] = q_exec
-        self._executed_count += 1
-        self._next_slot = slot + 1
-        self._last_status = status
-        self._count(status)
+        if self._late:
+            self._apply_late(slot)
+        entry = self._pending.pop(slot, None)
+        command = None if entry is None else entry[0]
+        _, self._last_status = self._stream.execute(command)
+        if entry is not None:
+            self._stream.offer_piggyback(slot, entry[1])
 
-    def _count(self, status: Status) -> None:
-        c = self.counters
-        if status is Status.ON_TIME:
-            c.on_time += 1
-            c.current_burst = 0
+    def _apply_late(self, slot: int) -> None:
+        """Late commands that have arrived by this slot's time, in arrival order."""
+        slot_time = slot * self.period_s + self.deadline_s
+        due = sorted((item for item in self._late if item[0] <= slot_time),
+                     key=lambda item: item[0])
+        if not due:
             return
-        if status is Status.FORECAST:
-            c.forecast += 1
-        else:
-            c.hold += 1
-        c.current_burst += 1
-        c.longest_burst = max(c.longest_burst, c.current_burst)
+        self._late = [item for item in self._late if item[0] > slot_time]
+        for _, seq, command, forecast in due:
+            self._stream.resync(seq, command)
+            self._stream.offer_piggyback(seq, forecast)

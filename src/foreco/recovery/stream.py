@@ -1,0 +1,313 @@
+"""The recovery rule for one command stream, one slot at a time, with the policy switches.
+
+:class:`RecoveryStream` is the single definition of what a slot executes once the policy
+switches of :mod:`foreco.recovery.policy` are on. The step-wise :class:`~foreco.recovery.core.
+RecoveryCore` (packets, clocks) and the batch form (:func:`~foreco.recovery.core.
+simulate_detailed` with a policy) both drive one, so they execute the same commands by
+construction.
+
+Two histories are kept. The *executed* commands (the last three) are what the arm did; limits
+and rejoin act on them. The *history* the forecaster reads (the last R slots) holds the real
+command of every on-time slot (even if limits or rejoin shaped what was executed), the raw
+proposal (forecast or piggybacked forecast, before fade and limits shape it) of
+every missed slot, and, with resync, the real command of a missed slot once it has arrived late.
+With every switch off both histories are the executed stream: the paper's rule.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Callable
+
+import numpy as np
+
+from foreco.errors import ConfigError
+from foreco.forecast.base import Forecaster
+from foreco.forecast.simple import Hold
+from foreco.recovery.compiled import lag_sum_step, linear_form
+from foreco.recovery.policy import LimitClamp, RecoveryPolicy, RejoinPlanner
+
+
+class Status(IntEnum):
+    """What the robot executed in a slot."""
+
+    ON_TIME = 0   #: the real command arrived within the deadline
+    FORECAST = 1  #: a forecast was injected
+    HOLD = 2      #: the previous command was repeated
+    STOPPED = 3   #: the policy stopped the arm (fade's horizon passed): hold, and tell the driver
+    REJOIN = 4    #: a jerk-limited step toward the resumed real commands
+
+
+@dataclass
+class RecoveryCounters:
+    """Telemetry of a stream: what arrived, and what each slot executed."""
+
+    on_time: int = 0        #: slots that executed the real command
+    forecast: int = 0       #: slots that executed a forecast
+    hold: int = 0           #: slots that repeated the previous command
+    stopped: int = 0        #: slots held with status STOPPED
+    rejoin: int = 0         #: slots on a rejoin transition
+    late: int = 0           #: commands refused: past the deadline or their slot already ran
+    duplicate: int = 0      #: commands refused: the same sequence number was already pending
+    out_of_window: int = 0  #: commands refused: more than ``max_ahead`` slots ahead
+    malformed: int = 0      #: commands refused: wrong shape or non-finite values
+    limited: int = 0        #: slots whose command the limits changed
+    resynced: int = 0       #: late commands written into the forecaster's history
+    piggybacked: int = 0    #: missed slots that executed the sender's piggybacked forecast
+    current_burst: int = 0  #: consecutive slots without a real command, up to now
+    longest_burst: int = 0  #: longest such run so far
+
+
+_COUNTER_OF_STATUS = {Status.ON_TIME: "on_time", Status.FORECAST: "forecast",
+                      Status.HOLD: "hold", Status.STOPPED: "stopped", Status.REJOIN: "rejoin"}
+
+
+class RecoveryStream:
+    """Slot-by-slot recovery of one stream; slots are executed in order from 0.
+
+    Parameters
+    ----------
+    forecaster : Forecaster
+        Fitted model. An online model (``online = True``) is copied, so the caller's model is
+        not changed and two streams from one model give the same numbers.
+    initial : ndarray of shape (d,)
+        Pose before the first command.
+    period_s : float
+        Omega (limits and rejoin measure velocities at this period).
+    policy : RecoveryPolicy
+    """
+
+    def __init__(self, forecaster: Forecaster, initial: np.ndarray, period_s: float,
+                 policy: RecoveryPolicy) -> None:
+        self.forecaster = copy.deepcopy(forecaster) if forecaster.online else forecaster
+        self.policy = policy
+        self.period_s = period_s
+        self._lags = forecaster.history_length
+        self._d = forecaster.n_features_
+        policy.check_joints(self._d)
+        form = None if forecaster.online else linear_form(forecaster)
+        # a linear forecaster forecasts with the batch kernel's lag sum, so both round alike
+        self._linear = None if form is None else (np.ascontiguousarray(form[0].T), form[1])
+        self._is_hold = isinstance(forecaster, Hold)
+        self._clamp = None if policy.limits is None else LimitClamp(policy.limits, period_s)
+        self._planner = (None if policy.rejoin is None
+                         else RejoinPlanner(policy.rejoin, policy.limits, period_s))
+        start = np.array(initial, dtype=np.float64)
+        if policy.limits is not None:
+            lower, upper, _, _ = policy.limits.arrays()
+            if np.any(start < lower) or np.any(start > upper):
+                raise ConfigError(f"'initial' pose {start.tolist()} is outside the joint "
+                                  f"position limits {list(policy.limits.lower)} .. "
+                                  f"{list(policy.limits.upper)}")
+        # doubled ring of the last 2R history entries: any R consecutive ones are one contiguous
+        # slice; 2R so that resync can re-forecast the window of a slot up to R slots back
+        self._span = 2 * self._lags
+        self._history = np.tile(start, (2 * self._span, 1))
+        self._own = np.zeros(self._span, dtype=bool)  # entry is this stream's own forecast
+        self._executed = np.tile(start, (3, 1))  # last, before, earlier
+        self._count = 0
+        self._verbatim = 0  # consecutive latest slots that executed exactly their real command
+        self._rejoining = False
+        self._last_real: tuple[int, np.ndarray] | None = None
+        self._piggy_seq = -1
+        self._piggy: np.ndarray | None = None
+        self._piggy_used = -1  # the last slot that executed a piggybacked forecast
+        #: called with a sequence number when a piggybacked forecast is needed but was offered
+        #: without its values (the batch form computes them lazily)
+        self.piggy_source: Callable[[int], np.ndarray | None] | None = None
+        self.counters = RecoveryCounters()
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def slot(self) -> int:
+        """Index of the next slot :meth:`execute` runs."""
+        return self._count
+
+    @property
+    def last_executed(self) -> np.ndarray:
+        """The latest executed command (a copy)."""
+        return self._executed[0].copy()
+
+    @property
+    def settled(self) -> bool:
+        """True when an on-time command that respects the limits would simply pass through."""
+        return (self._verbatim >= 2 and not self._rejoining and not self.forecaster.online
+                and self.counters.current_burst == 0)
+
+    def _window(self, slot: int | None = None) -> np.ndarray:
+        """The R history entries before ``slot`` (default: the next slot), oldest first."""
+        start = ((self._count if slot is None else slot) - self._lags) % self._span
+        return self._history[start:start + self._lags]
+
+    def _put(self, slot: int, value: np.ndarray, own: bool) -> None:
+        position = slot % self._span
+        self._history[position] = value
+        self._history[position + self._span] = value
+        self._own[position] = own
+
+    # -- inputs besides the slot's own command ---------------------------------------------
+    def resync(self, seq: int, command: np.ndarray) -> None:
+        """A late command ``seq`` arrived: with resync on, it replaces the history entry."""
+        if self.policy.resync and self._count - self._lags <= seq < self._count:
+            self._put(seq, command, own=False)
+            self.counters.resynced += 1
+            # the forecasts made after it were fed a guess for this slot: redo them from the
+            # truth, so the window stays one consistent chain (a VAR fitted on smooth motion
+            # amplifies the kink of a true command spliced between stale forecasts)
+            for slot in range(max(seq + 1, self._lags), self._count):
+                if self._own[slot % self._span]:
+                    self._put(slot, self._forecast(self._window(slot)), own=True)
+
+    def offer_piggyback(self, seq: int, forecast: np.ndarray | None = None) -> None:
+        """Packet ``seq`` (received) carried ``forecast`` (steps, d) for slots seq+1, seq+2, ...
+
+        Only the newest packet's forecast is kept. ``forecast=None`` defers to
+        :attr:`piggy_source`.
+        """
+        if self.policy.piggyback is not None and seq > self._piggy_seq:
+            self._piggy_seq, self._piggy = seq, forecast
+
+    def _piggyback_for(self, slot: int) -> np.ndarray | None:
+        ahead = slot - self._piggy_seq - 1
+        if self.policy.piggyback is None or self._piggy_seq < 0 or ahead < 0:
+            return None
+        if self._piggy is None and self.piggy_source is not None:
+            self._piggy = self.piggy_source(self._piggy_seq)
+        if self._piggy is None or ahead >= len(self._piggy):
+            return None
+        return self._piggy[ahead]
+
+    # -- one slot --------------------------------------------------------------------------
+    def execute(self, command: np.ndarray | None) -> tuple[np.ndarray, Status]:
+        """Execute the next slot: ``command`` is its real command if it arrived in time."""
+        if command is None:
+            q, status, history = self._on_miss()
+        else:
+            q, status = self._on_time(command)
+            history = command
+        if self._clamp is not None:
+            limited = self._clamp(q, self._executed[0], self._executed[1])
+            if not np.array_equal(limited, q):
+                self.counters.limited += 1
+                q = limited
+                if self._planner is not None and np.max(np.abs(limited - q)) > 1e-9:
+                    self._planner.stop()  # its state no longer matches the executed one
+        self._record(q, history, status, verbatim=command is not None and q is command)
+        return q, status
+
+    def _on_time(self, command: np.ndarray) -> tuple[np.ndarray, Status]:
+        resumed = self.counters.current_burst > 0
+        if self.forecaster.online and self._count >= self._lags:
+            self.forecaster.observe(self._window(), command)
+        target_velocity = self._real_velocity(command)
+        self._last_real = (self._count, command)
+        if self._planner is None:
+            return command, Status.ON_TIME
+        last = self._executed[0]
+        if not self._rejoining and not (
+                resumed and np.max(np.abs(command - last)) > self._planner.threshold):
+            return command, Status.ON_TIME
+        if not self._planner.active:
+            self._planner.start(self._executed, command, target_velocity)
+        q, reached = self._planner.step(command, target_velocity)
+        if not reached and np.max(np.abs(q - command)) <= self.policy.rejoin.settle:
+            reached = np.array_equal(self._clamp(command, last, self._executed[1]), command)
+            if reached:
+                self._planner.stop()
+        self._rejoining = not reached
+        return (command, Status.ON_TIME) if reached else (q, Status.REJOIN)
+
+    def _real_velocity(self, command: np.ndarray) -> np.ndarray | None:
+        """The operator's velocity, if the command before this one is known (else None)."""
+        if self._last_real is not None and self._last_real[0] == self._count - 1:
+            return (command - self._last_real[1]) / self.period_s
+        return None
+
+    def _on_miss(self) -> tuple[np.ndarray, Status, np.ndarray]:
+        """Executed command, status and history entry of a missed slot.
+
+        The history keeps the raw proposal (the forecaster's own chain, as in the paper), and
+        fade scales each of its steps for the executed command: ``x_i = x_{i-1} + factor**m *
+        (p_i - p_{i-1})`` on the m-th faded slot. Fading the chain itself would feed the
+        forecaster a kinked window it never saw in training (a VAR fitted on smooth motion
+        amplifies it).
+        """
+        last = self._executed[0]
+        burst = self.counters.current_burst + 1
+        fade = self.policy.fade
+        if fade is not None and burst > fade.hold_after:
+            status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
+            return last.copy(), status, last.copy()
+        proposal, status = self._proposal()
+        if fade is None or burst <= fade.after or status is not Status.FORECAST:
+            return proposal, status, proposal
+        previous = self._history[(self._count - 1) % self._span]
+        gain = fade.factor ** (burst - fade.after)
+        return last + gain * (proposal - previous), status, proposal
+
+    def _proposal(self) -> tuple[np.ndarray, Status]:
+        piggy = self._piggyback_for(self._count)
+        if piggy is not None:
+            self.counters.piggybacked += 1
+            self._piggy_used = self._count
+            return np.array(piggy, dtype=np.float64), Status.FORECAST
+        if self._is_hold or self._count < self._lags:
+            return self._executed[0].copy(), Status.HOLD
+        return self._forecast(self._window()), Status.FORECAST
+
+    def _forecast(self, window: np.ndarray) -> np.ndarray:
+        if self._linear is None:
+            return np.asarray(self.forecaster._predict_next(window), dtype=np.float64)
+        return lag_sum_step(window, *self._linear)
+
+    def _record(self, q: np.ndarray, history: np.ndarray, status: Status, verbatim: bool) -> None:
+        own = status is Status.FORECAST and self._piggy_used != self._count
+        self._put(self._count, history, own)
+        self._executed[2] = self._executed[1]
+        self._executed[1] = self._executed[0]
+        self._executed[0] = q
+        self._verbatim = self._verbatim + 1 if verbatim else 0
+        self._count += 1
+        self._count_status(status)
+
+    def pass_through(self, commands: np.ndarray) -> None:
+        """Record a block of on-time commands executed exactly as sent.
+
+        Only valid while :attr:`settled` and when every command respects the limits given the
+        two before it (the batch form checks both); it equals calling :meth:`execute` on each.
+        """
+        n = len(commands)
+        if n == 0:
+            return
+        slots = np.arange(self._count, self._count + n)
+        tail = slice(max(0, n - self._span), n)  # later entries would overwrite earlier ones
+        positions = slots[tail] % self._span
+        self._history[positions] = commands[tail]
+        self._history[positions + self._span] = commands[tail]
+        self._own[positions] = False
+        recent = np.concatenate([commands[::-1][:3], self._executed])[:3]
+        self._executed[:] = recent
+        self._verbatim += n
+        self._last_real = (self._count + n - 1, commands[-1].copy())
+        self._count += n
+        self.counters.on_time += n
+        self.counters.current_burst = 0
+
+    def _count_status(self, status: Status) -> None:
+        c = self.counters
+        name = _COUNTER_OF_STATUS[status]
+        setattr(c, name, getattr(c, name) + 1)
+        if status is Status.ON_TIME or status is Status.REJOIN:
+            c.current_burst = 0
+            return
+        c.current_burst += 1
+        c.longest_burst = max(c.longest_burst, c.current_burst)
+
+
+def miss_status(forecaster: Forecaster, executed_count: int) -> Status:
+    """Status of a plain-rule miss after ``executed_count`` slots."""
+    if isinstance(forecaster, Hold) or executed_count < forecaster.history_length:
+        return Status.HOLD
+    return Status.FORECAST
