@@ -83,8 +83,10 @@ def test_run_seeds_are_the_spawned_children(spec):
 
 
 def test_missed_rows_rmse_equals_full_fk(spec):
+    """Also for a variant whose rejoin and limits shape on-time slots."""
     from foreco.channel import command_delays
-    from foreco.recovery.core import simulate_detailed
+
+    spec = dataclasses.replace(spec, policies=("hold", "var", "var+fade+limits+rejoin"))
 
     ctx = sw.sweep_context(spec)
     model = sw.cell_model(spec, 25, 0.05, 0.6)
@@ -92,7 +94,7 @@ def test_missed_rows_rmse_equals_full_fk(spec):
                             np.random.default_rng(1))
     assert np.any(delays > spec.deadline)
     for policy in ctx.policies.values():
-        executed = simulate_detailed(ctx.q, delays, policy, spec.deadline).executed
+        executed = policy.simulate(ctx.q, delays, spec.deadline, spec.period_s).executed
         fast = sw.run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, spec.deadline,
                               ctx.forward_kinematics)
         full_xyz = ctx.forward_kinematics(executed)
@@ -274,7 +276,7 @@ def test_trained_model_and_test_trajectory_files(tmp_path, cache_dir):
                      models=(str(model_path),))
     context = sw.sweep_context(spec)
     np.testing.assert_array_equal(context.q, traj.q)
-    assert context.policies["var"].history_length == 3
+    assert context.policies["var"].forecaster.history_length == 3
     # the hash follows the file contents
     before = sw.spec_hash(spec)
     VAR(lags=4).fit(synthetic_operator("experienced", n_commands=5000, seed=8)).save(model_path)

@@ -22,8 +22,8 @@ from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster, make_forecaster, registered_forecasters
 from foreco.experiments.progress import progress_bar
 
-#: models whose output does not depend on R are evaluated at R = 1 only
-_LAG_FREE = {"hold"}
+#: models with a fixed history (Hold R = 1, ConstantVelocity R = 2) are evaluated once
+_LAG_FREE = {"hold", "cv"}
 #: smallest R worth evaluating: a moving average over R = 1 is Hold, so MA starts at R = 2
 _MIN_LAGS = {"ma": 2}
 

@@ -23,8 +23,10 @@ from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.experiments.metrics import joint_rmse_rad, max_deviation_mm, rmse_mm
 from foreco.experiments.progress import progress_bar
+from foreco.experiments.variants import Variant, as_variant, limit_violations
 from foreco.forecast.base import Forecaster
-from foreco.recovery.core import Status, simulate_detailed
+from foreco.recovery.policy import JointLimits
+from foreco.recovery.stream import Status
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,8 @@ class ControlledResult:
     """Rows (one per burst length, run and policy) and the runs that produced them.
 
     Row keys: burst_len, run, start, policy, rmse_mm, max_dev_mm, joint_rmse_rad, lost,
-    forecast, hold.
+    forecast, hold, stopped, rejoin, violations (slots outside the robot's position, velocity or
+    acceleration limits), peak_accel (largest joint acceleration, rad/s^2).
     """
 
     config: ControlledConfig
@@ -95,22 +98,29 @@ class ControlledResult:
     plans: list[ControlledRun]
 
 
-def run_controlled(test: Trajectory, policies: dict[str, Forecaster],
+def run_controlled(test: Trajectory, policies: dict[str, Forecaster | Variant],
                    forward_kinematics: Callable[[np.ndarray], np.ndarray],
                    config: ControlledConfig = ControlledConfig(),
-                   show_progress: bool = True) -> ControlledResult:
-    """Run every policy on every planned run (see the module docstring)."""
+                   show_progress: bool = True,
+                   limits: JointLimits | None = None) -> ControlledResult:
+    """Run every policy (a forecaster, or a :class:`Variant` with policy switches) on every
+    planned run (see the module docstring); ``limits`` (default: the Niryo One's, 5 rad/s^2)
+    are the ones violations are counted against."""
+    variants = {name: as_variant(item) for name, item in policies.items()}
+    limits = limits or JointLimits.from_robot()
     n_run = int(round(config.run_duration_s / test.period_s))
-    margin = max(p.history_length for p in policies.values())
+    margin = max(v.forecaster.history_length for v in variants.values())
     deadline = test.period_s if config.deadline_s is None else config.deadline_s
     rows = []
     plans = plan_runs(len(test), n_run, config, margin)
     for plan in progress_bar(plans, "controlled runs", show_progress):
         ideal_q = test.q[plan.start:plan.start + n_run]
         ideal_xyz = forward_kinematics(ideal_q)
-        for name, policy in policies.items():
-            result = simulate_detailed(ideal_q, plan.delays_s, policy, deadline)
+        for name, variant in variants.items():
+            result = variant.simulate(ideal_q, plan.delays_s, deadline, test.period_s)
             xyz = forward_kinematics(result.executed)
+            accel = np.abs(np.diff(np.vstack([ideal_q[:1], ideal_q[:1], result.executed]), 2,
+                                   axis=0)).max() / test.period_s ** 2
             rows.append({
                 "burst_len": plan.burst_len, "run": plan.run, "start": plan.start,
                 "policy": name,
@@ -120,6 +130,11 @@ def run_controlled(test: Trajectory, policies: dict[str, Forecaster],
                 "lost": int(np.isinf(plan.delays_s).sum()),
                 "forecast": result.count(Status.FORECAST),
                 "hold": result.count(Status.HOLD),
+                "stopped": result.count(Status.STOPPED),
+                "rejoin": result.count(Status.REJOIN),
+                "violations": limit_violations(result.executed, ideal_q[0], limits,
+                                               test.period_s),
+                "peak_accel": float(accel),
             })
     return ControlledResult(config, rows, plans)
 
@@ -139,7 +154,9 @@ def summarise_controlled(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "rmse_mm_median": float(np.median(rmse)),
                     "rmse_mm_std": float(rmse.std(ddof=1)) if len(sel) > 1 else 0.0,
                     "rmse_mm_p95": float(np.percentile(rmse, 95)),
-                    "max_dev_mm_mean": float(dev.mean()), "max_dev_mm_max": float(dev.max())})
+                    "max_dev_mm_mean": float(dev.mean()), "max_dev_mm_max": float(dev.max()),
+                    "violations": int(sum(r.get("violations", 0) for r in sel)),
+                    "peak_accel": float(max(r.get("peak_accel", 0.0) for r in sel))})
     return out
 
 

@@ -11,8 +11,8 @@ from foreco.data.trajectory import Trajectory
 from foreco.experiments.accuracy import AccuracyResult
 from foreco.experiments.controlled import ControlledRun
 from foreco.experiments.report import atomic_write_bytes
+from foreco.experiments.variants import Variant, as_variant
 from foreco.forecast.base import Forecaster
-from foreco.recovery.core import simulate
 
 _COLOURS = {"ideal": "black", "hold": "tab:red", "ma": "tab:orange", "var": "tab:blue"}
 
@@ -89,7 +89,8 @@ def _lost_spans(lost: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2]))
 
 
-def plot_burst_trajectory(test: Trajectory, plan: ControlledRun, policies: dict[str, Forecaster],
+def plot_burst_trajectory(test: Trajectory, plan: ControlledRun,
+                          policies: dict[str, Forecaster | Variant],
                           forward_kinematics: Callable[[np.ndarray], np.ndarray], path: Path,
                           context_s: float = 1.0, caption: str = "") -> Path:
     """End-effector x, y, z around the burst of ``plan`` where Hold deviates most."""
@@ -97,8 +98,9 @@ def plot_burst_trajectory(test: Trajectory, plan: ControlledRun, policies: dict[
     n = plan.delays_s.size
     ideal_q = test.q[plan.start:plan.start + n]
     ideal = forward_kinematics(ideal_q) * 1e3
-    paths = {name: forward_kinematics(simulate(ideal_q, plan.delays_s, model, test.period_s)) * 1e3
-             for name, model in policies.items()}
+    paths = {name: forward_kinematics(as_variant(item).simulate(
+        ideal_q, plan.delays_s, test.period_s, test.period_s).executed) * 1e3
+        for name, item in policies.items()}
     lost = np.isinf(plan.delays_s)
     reference = paths.get("hold", next(iter(paths.values())))
     worst = int(np.argmax(np.linalg.norm(reference - ideal, axis=1) * lost))

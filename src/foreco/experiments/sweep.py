@@ -76,7 +76,9 @@ class SweepSpec:
     profile : str
         802.11 PHY profile.
     policies : tuple of str
-        Registered forecaster names; ``"hold"`` is repeating the last command.
+        Variant labels: a registered forecaster name, optionally with policy switches, e.g.
+        ``"var+fade+limits+rejoin"`` (see :func:`foreco.recovery.policy.parse_variant`; the
+        switches take their default options); ``"hold"`` is repeating the last command.
     lags : int, optional
         R of every lagged policy; None takes :data:`DEFAULT_LAGS` (R = 5).
     deadline_s : float, optional
@@ -141,10 +143,10 @@ class SweepSpec:
             if len(set(getattr(self, name))) != len(getattr(self, name)):
                 raise ConfigError(f"sweep.{name} has duplicates: {getattr(self, name)!r}")
         known = registered_forecasters()
-        unknown = [p for p in self.policies if p not in known]
+        unknown = [p for p in self.policies if _variant_model(p) not in known]
         if unknown:
             raise ConfigError(f"sweep.policies: unknown forecaster(s) {unknown}; "
-                              f"choose from {sorted(known)}")
+                              f"choose from {sorted(known)} (optionally with +switches)")
         _check_int(self.repetitions, "repetitions", 1)
         _check_int(self.queue_size, "queue_size", 1)
         if self.lags is not None:
@@ -187,6 +189,12 @@ class SweepSpec:
         r, rest = divmod(index, len(self.t_if_s) * len(self.p_if))
         t, p = divmod(rest, len(self.p_if))
         return self.robots[r], self.t_if_s[t], self.p_if[p]
+
+
+def _variant_model(label: Any) -> str:
+    from foreco.recovery.policy import parse_variant
+
+    return parse_variant(label)[0]
 
 
 def _check_int(value: Any, name: str, minimum: int) -> None:
@@ -255,6 +263,7 @@ class SweepContext:
     policies: dict[str, Any]
     forward_kinematics: Callable[[np.ndarray], np.ndarray]
     limits: tuple[np.ndarray, np.ndarray]  # joint (lower, upper), shape (d,) each
+    joint_limits: Any  # JointLimits that violations are counted against
 
 
 _CONTEXTS: dict[str, SweepContext] = {}
@@ -272,6 +281,8 @@ def sweep_context(spec: SweepSpec) -> SweepContext:
 def _build_context(spec: SweepSpec) -> SweepContext:
     from foreco.experiments.accuracy import build_model
     from foreco.experiments.datasets import DatasetConfig, operator_datasets
+    from foreco.experiments.variants import build_variants
+    from foreco.recovery.policy import JointLimits
     from foreco.robot import load_robot
 
     n_data = 187_109 if spec.n_commands is None else max(spec.n_commands, 1000)
@@ -282,12 +293,13 @@ def _build_context(spec: SweepSpec) -> SweepContext:
     test = _load_test_trajectory(spec.test_trajectory) if spec.test_trajectory else inexperienced
     q = np.ascontiguousarray(test.q[:spec.n_commands or len(test)], dtype=np.float64)
     loaded = _load_models(spec)
-    policies = {name: loaded[name] if name in loaded
-                else build_model(name, spec.resolved_lags).fit(train) for name in spec.policies}
+    policies = build_variants(spec.policies, lambda name: loaded[name] if name in loaded
+                              else build_model(name, spec.resolved_lags).fit(train))
     robot = load_robot("niryo_one")
     fk = robot.forward_kinematics
     return SweepContext(q, np.asarray(fk(q)), policies, fk,
-                        (np.asarray(robot.lower, float), np.asarray(robot.upper, float)))
+                        (np.asarray(robot.lower, float), np.asarray(robot.upper, float)),
+                        JointLimits.from_robot(robot))
 
 
 def _load_test_trajectory(path: str):
@@ -303,7 +315,7 @@ def _load_models(spec: SweepSpec) -> dict[str, Any]:
     models = {}
     for path in spec.models:
         model = load_forecaster(path)
-        if model.name not in spec.policies:
+        if model.name not in {_variant_model(p) for p in spec.policies}:
             raise ConfigError(f"sweep.models: {path!r} holds a {model.name!r} model, which is "
                               f"not in sweep.policies {list(spec.policies)}")
         models[model.name] = model
@@ -342,7 +354,8 @@ def run_metrics(q: np.ndarray, ideal_xyz: np.ndarray, executed: np.ndarray,
     """
     n, d = q.shape
     missed = delays_s > deadline_s
-    idx = np.flatnonzero(missed)
+    # a policy may also shape on-time slots (limits, rejoin): every slot that differs counts
+    idx = np.flatnonzero(missed | np.any(executed != q, axis=1))
     clipped = 0
     if idx.size:
         rows = executed[idx]
@@ -360,9 +373,10 @@ def run_metrics(q: np.ndarray, ideal_xyz: np.ndarray, executed: np.ndarray,
     else:
         rmse = max_dev = joint = 0.0
     lost = int(np.count_nonzero(np.isinf(delays_s)))
-    late = int(idx.size) - lost
+    n_missed = int(np.count_nonzero(missed))
+    late = n_missed - lost
     return {"rmse_mm": rmse, "max_dev_mm": max_dev, "joint_rmse_rad": joint,
-            "on_time_fraction": (n - idx.size) / n, "late_fraction": late / n,
+            "on_time_fraction": (n - n_missed) / n, "late_fraction": late / n,
             "lost_fraction": lost / n, "longest_miss_run": longest_run(missed),
             "clipped_fraction": clipped / n}
 
@@ -379,7 +393,7 @@ def run_cell(task: CellTask) -> tuple[int, list[dict[str, Any]]]:
     """Every repetition x policy of one cell; returns ``(cell_index, rows)``."""
     from foreco import __version__
     from foreco.channel import command_delays
-    from foreco.recovery.core import simulate_detailed
+    from foreco.experiments.variants import limit_violations
 
     spec, ci = task.spec, int(task.cell_index)
     ctx = sweep_context(spec)
@@ -393,10 +407,12 @@ def run_cell(task: CellTask) -> tuple[int, list[dict[str, Any]]]:
         rng = np.random.default_rng(run_seed_sequence(spec, k))
         delays = command_delays(model, n, spec.period_s, spec.queue_size,
                                 spec.transport_delay_s, rng)
-        for name, policy in ctx.policies.items():
-            executed = simulate_detailed(ctx.q, delays, policy, spec.deadline).executed
+        for name, variant in ctx.policies.items():
+            executed = variant.simulate(ctx.q, delays, spec.deadline, spec.period_s).executed
             metrics = run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, spec.deadline,
                                   ctx.forward_kinematics, ctx.limits)
+            metrics["limit_violations"] = limit_violations(executed, ctx.q[0], ctx.joint_limits,
+                                                           spec.period_s)
             rows.append({"cell_index": ci, "robots": robots, "t_if_s": t_if, "p_if": p_if,
                          "repetition": rep, "policy": name, **metrics, "run_seed": k,
                          "seed": spec.seed, "config_hash": key, "foreco_version": __version__})
@@ -452,7 +468,7 @@ def _schema(spec_text: str):
               ("joint_rmse_rad", pa.float64()), ("on_time_fraction", pa.float64()),
               ("late_fraction", pa.float64()), ("lost_fraction", pa.float64()),
               ("longest_miss_run", pa.int64()), ("clipped_fraction", pa.float64()),
-              ("run_seed", pa.int64()), ("seed", pa.int64()),
+              ("limit_violations", pa.int64()), ("run_seed", pa.int64()), ("seed", pa.int64()),
               ("config_hash", pa.string()), ("foreco_version", pa.string())]
     return pa.schema(fields, metadata={SPEC_METADATA_KEY: spec_text.encode()})
 

@@ -13,10 +13,11 @@ from foreco.recovery.policy import (
     Piggyback,
     RecoveryPolicy,
     Rejoin,
+    parse_variant,
     policy_from_mapping,
 )
 from foreco.recovery.stream import RecoveryCounters, RecoveryStream, Status
 
 __all__ = ["Fade", "JointLimits", "Piggyback", "RecoveryCore", "RecoveryCounters",
            "RecoveryPolicy", "RecoveryStream", "Rejoin", "SimulationResult", "Status",
-           "arrival_slots", "policy_from_mapping", "simulate", "simulate_detailed"]
+           "arrival_slots", "parse_variant", "policy_from_mapping", "simulate", "simulate_detailed"]

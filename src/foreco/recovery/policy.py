@@ -429,3 +429,26 @@ def sender_forecasts(forecaster: Any, commands: np.ndarray, seq: int, steps: int
     if seq + 1 < lags:
         return None
     return forecaster._predict_steps(np.array(commands[seq + 1 - lags:seq + 1]), steps)
+
+
+def parse_variant(label: str, robot: Any = "niryo_one",
+                  options: Mapping[str, Any] | None = None) -> tuple[str, RecoveryPolicy]:
+    """Split a variant label ``"<model>[+switch...]"`` into a forecaster name and a policy.
+
+    ``"var"`` is VAR with the paper's rule, ``"var+fade+limits+rejoin"`` turns three switches on
+    with their options from ``options`` (a mapping like :func:`policy_from_mapping`'s; default
+    options otherwise). ``rejoin`` brings ``limits`` with it, which it needs.
+    """
+    if not isinstance(label, str) or not label.strip("+"):
+        raise ConfigError(f"a policy variant must be '<model>[+switch...]', got {label!r}")
+    model, *switches = label.lower().split("+")
+    unknown = sorted(set(switches) - set(_SWITCHES))
+    if unknown:
+        raise ConfigError(f"variant {label!r}: unknown switches {unknown}; choose from "
+                          f"{list(_SWITCHES)}")
+    options = dict(options or {})
+    wanted = set(switches) | ({"limits"} if "rejoin" in switches else set())
+    mapping = {name: options.get(name, True) for name in _SWITCHES if name in wanted}
+    if "resync" in mapping:
+        mapping["resync"] = True
+    return model, policy_from_mapping(mapping, robot)
