@@ -25,10 +25,15 @@ def identity_fk(q: np.ndarray) -> np.ndarray:
 def test_accuracy_picks_lags_and_var_beats_hold():
     train = Trajectory(smooth_stream(5000, seed=1), 0.02)
     test = Trajectory(smooth_stream(3000, seed=2), 0.02)
-    config = AccuracyConfig(lags=(1, 3, 6), max_horizon=10, n_origins=300)
+    config = AccuracyConfig(lags=(1, 3, 6), max_horizon=10, n_origins=300,
+                            model_lags={"kalman": (4, 8), "es": (5,)})
     result = run_accuracy(train, test, identity_fk, config, show_progress=False)
-    assert set(result.best_lags) == {"hold", "ma", "var"}
+    assert set(result.best_lags) == {"hold", "ma", "var", "cv", "kalman", "es"}
     assert result.best_lags["hold"] == 1 and result.best_lags["var"] in (1, 3, 6)
+    assert result.best_lags["cv"] == 2 and result.best_lags["kalman"] in (4, 8)
+    assert result.best_lags["es"] == 5
+    for model in ("cv", "kalman", "es"):  # every model extrapolates motion better than Hold
+        assert np.all(result.best_curve(model) < result.best_curve("hold"))
     var, hold = result.best_curve("var"), result.best_curve("hold")
     assert var.shape == (10,) and np.all(np.diff(hold) > 0)  # holding gets worse with the window
     assert np.all(var < hold)
@@ -37,6 +42,8 @@ def test_accuracy_picks_lags_and_var_beats_hold():
 
 
 def test_accuracy_config_errors():
+    with pytest.raises(ConfigError, match="model_lags.kalman"):
+        AccuracyConfig(model_lags={"kalman": [0]})
     with pytest.raises(ConfigError, match="unknown forecaster 'lstm9'"):
         AccuracyConfig(models=("lstm9",))
     with pytest.raises(ConfigError, match="alpha"):

@@ -16,6 +16,9 @@ FORECASTERS = {
     "hold": {},
     "ma": {"lags": 4},
     "var": {"lags": 5},
+    "cv": {},
+    "kalman": {"lags": 8},
+    "es": {"lags": 6, "max_train": 500},
 }
 
 

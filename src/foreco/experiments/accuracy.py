@@ -23,7 +23,7 @@ from foreco.forecast.base import Forecaster, make_forecaster, registered_forecas
 from foreco.experiments.progress import progress_bar
 
 #: models with a fixed history (Hold R = 1, ConstantVelocity R = 2) are evaluated once
-_LAG_FREE = {"hold", "cv"}
+_LAG_FREE = {"hold": 1, "cv": 2}
 #: smallest R worth evaluating: a moving average over R = 1 is Hold, so MA starts at R = 2
 _MIN_LAGS = {"ma": 2}
 
@@ -32,8 +32,12 @@ _MIN_LAGS = {"ma": 2}
 class AccuracyConfig:
     """Settings of the accuracy experiment."""
 
-    models: tuple[str, ...] = ("hold", "ma", "var")
+    models: tuple[str, ...] = ("hold", "ma", "var", "cv", "kalman", "es")
     lags: tuple[int, ...] = tuple(range(1, 21))
+    #: lag grids that replace ``lags`` for models whose fit is slow (ES fits 6 statsmodels
+    #: models; its parameters do not depend on R) or whose window is a filter's run-in
+    model_lags: dict[str, tuple[int, ...]] = field(default_factory=lambda: {
+        "kalman": (5, 10, 20), "es": (10,), "seq2seq": (5,)})
     max_horizon: int = 25
     alpha: float = 0.8
     beta: float = 0.2
@@ -48,6 +52,14 @@ class AccuracyConfig:
                                   f"choose from {sorted(known)}")
         if not self.lags or any(not isinstance(r, int) or r < 1 for r in self.lags):
             raise ConfigError(f"accuracy.lags must be ints >= 1, got {self.lags!r}")
+        if not isinstance(self.model_lags, dict):
+            raise ConfigError(f"accuracy.model_lags must be a table of model = [R, ...], "
+                              f"got {self.model_lags!r}")
+        for name, grid in self.model_lags.items():
+            if (not isinstance(grid, (list, tuple)) or not grid
+                    or any(isinstance(r, bool) or not isinstance(r, int) or r < 1 for r in grid)):
+                raise ConfigError(f"accuracy.model_lags.{name} must be ints >= 1, got {grid!r}")
+        object.__setattr__(self, "model_lags", {k: tuple(v) for k, v in self.model_lags.items()})
         if not isinstance(self.max_horizon, int) or self.max_horizon < 1:
             raise ConfigError(f"accuracy.max_horizon must be an int >= 1, got {self.max_horizon!r}")
         for name in ("alpha", "beta"):
@@ -80,10 +92,13 @@ class AccuracyResult:
         return table[(model, self.best_lags[model])]
 
 
-def candidate_lags(model: str, lags: tuple[int, ...]) -> tuple[int, ...]:
+def candidate_lags(model: str, lags: tuple[int, ...],
+                   model_lags: dict[str, tuple[int, ...]] | None = None) -> tuple[int, ...]:
     """The R values worth evaluating for ``model``."""
     if model in _LAG_FREE:
-        return (1,)
+        return (_LAG_FREE[model],)
+    if model_lags and model in model_lags:
+        return tuple(model_lags[model])
     useful = tuple(r for r in lags if r >= _MIN_LAGS.get(model, 1))
     if not useful:
         raise ConfigError(f"accuracy.lags {lags!r} has no R >= {_MIN_LAGS[model]} for {model!r}")
@@ -124,7 +139,8 @@ def run_accuracy(train: Trajectory, test: Trajectory, forward_kinematics: Callab
     forward_kinematics : callable
         ``(N, d) -> (N, 3)`` end-effector positions in metres.
     """
-    max_lag = max(config.lags)
+    max_lag = max(r for m in config.models
+                  for r in candidate_lags(m, config.lags, config.model_lags))
     h = config.max_horizon
     if len(test) < max_lag + h + 1:
         raise ConfigError(f"the test stream has {len(test)} commands; the accuracy experiment "
@@ -135,17 +151,19 @@ def run_accuracy(train: Trajectory, test: Trajectory, forward_kinematics: Callab
     q = test.q
     truth_q = q[origins[:, None] + np.arange(h)]  # (N, H, d)
     truth_xyz = forward_kinematics(truth_q.reshape(-1, q.shape[1])).reshape(len(origins), h, 3)
-    jobs = [(m, r) for m in config.models for r in candidate_lags(m, config.lags)]
+    jobs = [(m, r) for m in config.models
+            for r in candidate_lags(m, config.lags, config.model_lags)]
     rmse_mm: dict[tuple[str, int], np.ndarray] = {}
     rmse_rad: dict[tuple[str, int], np.ndarray] = {}
     for model_name, lags in progress_bar(jobs, "accuracy: fit + forecast", show_progress):
         model = build_model(model_name, lags).fit(train)
-        windows = q[origins[:, None] + np.arange(-lags, 0)]  # (N, R, d)
+        windows = q[origins[:, None] + np.arange(-model.history_length, 0)]  # (N, R, d)
         pred_q = model.predict_batch(windows, h)
         pred_xyz = forward_kinematics(pred_q.reshape(-1, q.shape[1])).reshape(truth_xyz.shape)
         rmse_rad[(model_name, lags)] = window_rmse(pred_q, truth_q) / np.sqrt(q.shape[1])
         rmse_mm[(model_name, lags)] = window_rmse(pred_xyz, truth_xyz) * 1e3
-    best = {m: min(candidate_lags(m, config.lags), key=lambda r: float(rmse_mm[(m, r)].mean()))
+    best = {m: min(candidate_lags(m, config.lags, config.model_lags),
+                   key=lambda r: float(rmse_mm[(m, r)].mean()))
             for m in config.models}
     return AccuracyResult(config, rmse_mm, rmse_rad, best)
 

@@ -8,11 +8,14 @@ from foreco.forecast.base import (
     make_forecaster,
     registered_forecasters,
 )
-from foreco.forecast.simple import Hold, MovingAverage
+from foreco.forecast.kalman import Kalman
+from foreco.forecast.simple import ConstantVelocity, Hold, MovingAverage
+from foreco.forecast.smoothing import ExponentialSmoothing
 from foreco.forecast.var import VAR, companion_matrix, fit_var_ols, var_forecast
 
 __all__ = [
-    "Forecaster", "ForecastStream", "Hold", "MovingAverage", "VAR",
+    "ConstantVelocity", "ExponentialSmoothing", "Forecaster", "ForecastStream", "Hold",
+    "Kalman", "MovingAverage", "VAR",
     "check_is_fitted", "companion_matrix", "fit_var_ols", "load_forecaster",
     "make_forecaster", "registered_forecasters", "var_forecast",
 ]

@@ -11,7 +11,8 @@ Fade
     After ``after`` consecutive misses each step of the forecast chain is scaled down before it
     is executed: ``x_i = x_{i-1} + factor**m * (p_i - p_{i-1})`` on the m-th faded slot, with
     ``p`` the raw forecasts (which the forecaster keeps reading). The executed velocity is the
-    forecast's, decayed geometrically, so the arm comes to a smooth stop instead of drifting. Past ``hold_after`` misses the slot holds (status HOLD); past
+    forecast's, decayed geometrically, so the arm comes to a smooth stop instead of drifting.
+    A guard drops a runaway forecast chain for the executed velocity (see :class:`Fade`). Past ``hold_after`` misses the slot holds (status HOLD); past
     ``stop_after`` misses it holds with status STOPPED, which a driver can act on (brake, alarm).
 Limits
     Every executed command respects joint position, velocity and acceleration limits, measured as
@@ -69,12 +70,21 @@ class Fade:
     fading starts there; ``factor`` 0.85 leaves 0.85**30 < 1 % of the speed 30 slots later,
     when the slot starts holding (the arm has stopped); after 1 s without a real command
     (``stop_after`` = 50 slots at 20 ms) the link is treated as gone.
+
+    The guard: a forecast chain whose acceleration exceeds ``guard_acceleration`` (default
+    10 rad/s^2, five times the synthetic operators' peak of 2) is running away (a VAR fitted on
+    smooth motion diverges on long bursts and on windows that splice held and real commands);
+    for the rest of the burst the slot keeps the executed velocity instead, faded the same way,
+    or holds if that velocity is above ``guard_velocity`` (default 1 rad/s, the Niryo One's
+    URDF limit: the executed motion was itself a jump).
     """
 
     after: int = 10
     factor: float = 0.85
     hold_after: int = 40
     stop_after: int = 50
+    guard_acceleration: float = 10.0
+    guard_velocity: float = 1.0
 
     def __post_init__(self) -> None:
         _positive_int("fade", "after", self.after)
@@ -82,6 +92,14 @@ class Fade:
         _positive_int("fade", "stop_after", self.stop_after)
         if isinstance(self.factor, bool) or not (0.0 <= float(self.factor) < 1.0):
             raise ConfigError(f"'fade.factor' must be a number in [0, 1), got {self.factor!r}")
+        if isinstance(self.guard_velocity, bool) or not (
+                float(self.guard_velocity) > 0 and math.isfinite(float(self.guard_velocity))):
+            raise ConfigError(f"'fade.guard_velocity' must be a finite number > 0, got "
+                              f"{self.guard_velocity!r}")
+        if isinstance(self.guard_acceleration, bool) or not (
+                float(self.guard_acceleration) > 0 and math.isfinite(float(self.guard_acceleration))):
+            raise ConfigError(f"'fade.guard_acceleration' must be a finite number > 0, got "
+                              f"{self.guard_acceleration!r}")
         if not self.after <= self.hold_after <= self.stop_after:
             raise ConfigError("'fade' needs after <= hold_after <= stop_after, got "
                               f"{self.after}, {self.hold_after}, {self.stop_after}")

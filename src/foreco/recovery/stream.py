@@ -56,6 +56,7 @@ class RecoveryCounters:
     limited: int = 0        #: slots whose command the limits changed
     resynced: int = 0       #: late commands written into the forecaster's history
     piggybacked: int = 0    #: missed slots that executed the sender's piggybacked forecast
+    guarded: int = 0        #: missed slots where fade's guard replaced a runaway forecast
     current_burst: int = 0  #: consecutive slots without a real command, up to now
     longest_burst: int = 0  #: longest such run so far
 
@@ -110,6 +111,7 @@ class RecoveryStream:
         self._count = 0
         self._verbatim = 0  # consecutive latest slots that executed exactly their real command
         self._rejoining = False
+        self._diverged = False  # fade's guard rejected this burst's forecast chain
         self._last_real: tuple[int, np.ndarray] | None = None
         self._piggy_seq = -1
         self._piggy: np.ndarray | None = None
@@ -191,14 +193,15 @@ class RecoveryStream:
             limited = self._clamp(q, self._executed[0], self._executed[1])
             if not np.array_equal(limited, q):
                 self.counters.limited += 1
-                q = limited
                 if self._planner is not None and np.max(np.abs(limited - q)) > 1e-9:
                     self._planner.stop()  # its state no longer matches the executed one
+                q = limited
         self._record(q, history, status, verbatim=command is not None and q is command)
         return q, status
 
     def _on_time(self, command: np.ndarray) -> tuple[np.ndarray, Status]:
         resumed = self.counters.current_burst > 0
+        self._diverged = False
         if self.forecaster.online and self._count >= self._lags:
             self.forecaster.observe(self._window(), command)
         target_velocity = self._real_velocity(command)
@@ -241,11 +244,30 @@ class RecoveryStream:
             status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
             return last.copy(), status, last.copy()
         proposal, status = self._proposal()
-        if fade is None or burst <= fade.after or status is not Status.FORECAST:
+        if fade is None or status is not Status.FORECAST:
+            return proposal, status, proposal
+        if self._diverged or self._implausible(proposal, fade.guard_acceleration):
+            # the chain is running away: keep the executed velocity (fading it), as UR does
+            self._diverged = True
+            self.counters.guarded += 1
+            step = last - self._executed[1]
+            if np.any(np.abs(step) > fade.guard_velocity * self.period_s):
+                return last.copy(), Status.HOLD, last.copy()  # not a speed to keep: hold
+            gain = fade.factor if burst > fade.after else 1.0
+            q = last + gain * step
+            return q, status, q
+        if burst <= fade.after:
             return proposal, status, proposal
         previous = self._history[(self._count - 1) % self._span]
         gain = fade.factor ** (burst - fade.after)
         return last + gain * (proposal - previous), status, proposal
+
+    def _implausible(self, proposal: np.ndarray, guard: float) -> bool:
+        """True when the forecast chain's acceleration exceeds ``guard`` rad/s^2 on a joint."""
+        h1 = self._history[(self._count - 1) % self._span]
+        h2 = self._history[(self._count - 2) % self._span]
+        accel = np.abs(proposal - 2.0 * h1 + h2) / (self.period_s * self.period_s)
+        return bool(np.any(accel > guard)) or not np.all(np.isfinite(proposal))
 
     def _proposal(self) -> tuple[np.ndarray, Status]:
         piggy = self._piggyback_for(self._count)

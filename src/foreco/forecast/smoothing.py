@@ -1,0 +1,185 @@
+"""Per-joint additive damped-trend Holt exponential smoothing, run over the last R commands.
+
+For each joint, with level ``l``, trend ``b``, smoothing parameters ``alpha`` (level), ``beta``
+(trend) and damping ``phi`` (statsmodels' ``holtwinters`` component form):
+
+    ``l_t = alpha * y_t + (1 - alpha) * (l_{t-1} + phi * b_{t-1})``
+    ``b_t = beta * (l_t - l_{t-1}) + (1 - beta) * phi * b_{t-1}``
+    one-step forecast ``y_hat_{t+1} = l_t + phi * b_t``.
+
+Inference. A forecast uses only the R window ``y_0 .. y_{R-1}`` (oldest first): the level starts
+at the first command and the trend at the first difference, ``l_0 = y_0``, ``b_0 = y_1 - y_0``
+(the state at the time of ``y_0``), the recursion runs over ``y_1 .. y_{R-1}`` and the forecast is
+``l_{R-1} + phi * b_{R-1}``. This is statsmodels' ``ExponentialSmoothing`` on ``y_1 .. y_{R-1}``
+with ``initialization_method="known"``, ``initial_level=y_0``, ``initial_trend=y_1 - y_0``.
+Every step is linear, so the forecast is ``w_j @ window[:, j]`` for fixed per-joint weights
+(summing to 1), computed once by running the recursion on the R unit impulses and used by
+``_predict_next``, ``_predict_next_batch`` and :meth:`ExponentialSmoothing._linear_form`
+(block-diagonal across joints) for the compiled recovery kernel.
+
+Fit. ``fit`` estimates ``(alpha, beta, phi)`` per joint by least squares (statsmodels minimises
+the SSE of the one-step forecasts) with
+``statsmodels.tsa.holtwinters.ExponentialSmoothing(trend="add", damped_trend=True)`` (its
+default estimated initial state and its bounds: ``0 <= beta <= alpha <= 1``,
+``0.8 <= phi <= 0.995``) on the first ``max_train`` training commands (about 2 s per joint at
+20000; the whole series is not needed to pin down three smoothing parameters). The optimiser
+starts from statsmodels' default starting values (``use_brute=False``): its brute-force grid of
+starting points tripled the fit time at 20000 commands and found the same optimum on every smooth
+and noisy test series. statsmodels is imported only there (``pip install 'foreco[stats]'``).
+A joint that never moves in the training data fits every parameter value exactly; it gets
+:data:`CONSTANT_JOINT_PARAMS`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from foreco.errors import ConfigError, DataError
+from foreco.forecast.base import Forecaster
+
+#: (alpha, beta, phi) of a joint that is constant in the training data: statsmodels' upper
+#: bounds, what it estimates on smooth noise-free motion
+CONSTANT_JOINT_PARAMS = (1.0, 1.0, 0.995)
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"'{name}' must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def holt_damped_filter(y: np.ndarray, alpha: float, beta: float, phi: float, level0: float,
+                       trend0: float) -> tuple[np.ndarray, float]:
+    """Run the damped-trend recursion over a 1-D series from a known initial state.
+
+    Parameters
+    ----------
+    y : ndarray of shape (n,)
+    alpha, beta, phi : float
+    level0, trend0 : float
+        State before ``y[0]``.
+
+    Returns
+    -------
+    fitted : ndarray of shape (n,)
+        One-step forecasts, ``fitted[t]`` predicts ``y[t]`` from ``y[:t]`` and the initial state
+        (statsmodels' ``fittedvalues``).
+    forecast : float
+        Forecast of the value after ``y[-1]``.
+    """
+    level, trend = float(level0), float(trend0)
+    fitted = np.empty(len(y))
+    for t, value in enumerate(np.asarray(y, dtype=np.float64)):
+        fitted[t] = level + phi * trend
+        new_level = alpha * value + (1.0 - alpha) * (level + phi * trend)
+        trend = beta * (new_level - level) + (1.0 - beta) * phi * trend
+        level = new_level
+    return fitted, level + phi * trend
+
+
+def holt_weights(lags: int, alpha: float, beta: float, phi: float) -> np.ndarray:
+    """Weights w of shape (R,) with ``forecast = w @ window`` for one joint's (R,) window.
+
+    The level and trend are kept as coefficient vectors over the window (the recursion run on
+    all R unit impulses at once), starting from ``l_0 = y_0``, ``b_0 = y_1 - y_0``.
+    """
+    level = np.zeros(lags)
+    level[0] = 1.0
+    trend = np.zeros(lags)
+    trend[0], trend[1] = -1.0, 1.0
+    for t in range(1, lags):
+        new_level = (1.0 - alpha) * (level + phi * trend)
+        new_level[t] += alpha
+        trend = beta * (new_level - level) + (1.0 - beta) * phi * trend
+        level = new_level
+    return level + phi * trend
+
+
+class ExponentialSmoothing(Forecaster):
+    """Per-joint additive damped-trend Holt smoothing over the last R commands.
+
+    See the module docstring for the recursion, the initial state and the fit.
+
+    Parameters
+    ----------
+    lags : int
+        History length R (>= 2: the initial trend is the first difference).
+    max_train : int
+        ``fit`` estimates the parameters on the first ``max_train`` training commands.
+
+    Attributes
+    ----------
+    alpha_, beta_, phi_ : ndarray of shape (d,)
+        Level smoothing, trend smoothing and damping of each joint.
+    weights_ : ndarray of shape (R, d)
+        Cached forecast weights, ``forecast[j] = weights_[:, j] @ window[:, j]``.
+    """
+
+    name = "es"
+    _param_names = ("lags", "max_train")
+    _state_names = ("alpha_", "beta_", "phi_")
+
+    def __init__(self, lags: int = 10, max_train: int = 20000) -> None:
+        self.lags = lags
+        self.max_train = max_train
+
+    def _validate_params(self) -> None:
+        _check_int("lags", self.lags, 2)
+        _check_int("max_train", self.max_train, 10)
+
+    def _expected_state_shapes(self) -> dict[str, tuple[int, ...]]:
+        d = self.n_features_
+        return {"alpha_": (d,), "beta_": (d,), "phi_": (d,)}
+
+    # -- fit --------------------------------------------------------------------------------
+    def _fit(self, y: np.ndarray) -> None:
+        try:
+            from statsmodels.tsa.holtwinters import ExponentialSmoothing as HoltWinters
+        except ImportError as exc:
+            raise ConfigError("ExponentialSmoothing.fit needs statsmodels, which is not "
+                              "installed: pip install 'foreco[stats]'") from exc
+        train = y[:int(self.max_train)]
+        params = np.empty((y.shape[1], 3))
+        for j in range(y.shape[1]):
+            series = train[:, j]
+            if np.ptp(series) == 0:
+                params[j] = CONSTANT_JOINT_PARAMS
+                continue
+            result = HoltWinters(series, trend="add", damped_trend=True).fit(use_brute=False)
+            params[j] = (result.params["smoothing_level"], result.params["smoothing_trend"],
+                         result.params["damping_trend"])
+        # statsmodels' optimiser keeps to its bounds; clip only its last-ulp excursions
+        self.alpha_ = np.clip(params[:, 0], 0.0, 1.0)
+        self.beta_ = np.clip(params[:, 1], 0.0, 1.0)
+        self.phi_ = np.clip(params[:, 2], np.finfo(float).tiny, 1.0)
+        self._after_load()
+
+    def _after_load(self) -> None:
+        self.alpha_, self.beta_, self.phi_ = (np.asarray(a, dtype=np.float64)
+                                              for a in (self.alpha_, self.beta_, self.phi_))
+        ranges = {"alpha_": (self.alpha_ >= 0) & (self.alpha_ <= 1),
+                  "beta_": (self.beta_ >= 0) & (self.beta_ <= 1),
+                  "phi_": (self.phi_ > 0) & (self.phi_ <= 1)}
+        for key, ok in ranges.items():
+            if not np.all(ok):
+                bound = "in (0, 1]" if key == "phi_" else "in [0, 1]"
+                raise DataError(f"'{key}' must be {bound}, got {getattr(self, key).tolist()}")
+        self.weights_ = np.stack([holt_weights(int(self.lags), a, b, p)
+                                  for a, b, p in zip(self.alpha_, self.beta_, self.phi_)], axis=1)
+
+    # -- forecast ---------------------------------------------------------------------------
+    def _predict_next(self, window: np.ndarray) -> np.ndarray:
+        return np.einsum("rd,rd->d", self.weights_, window)
+
+    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
+        return np.einsum("nrd,rd->nd", windows, self.weights_)
+
+    def _linear_form(self) -> tuple[np.ndarray, np.ndarray]:
+        """Block-diagonal weights of shape (d, R*d) on the flattened window, zero intercept."""
+        lags, d = self.weights_.shape
+        weights = np.zeros((d, lags, d))
+        joints = np.arange(d)
+        weights[joints, :, joints] = self.weights_.T
+        return weights.reshape(d, lags * d), np.zeros(d)
