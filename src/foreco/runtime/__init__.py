@@ -1,0 +1,1 @@
+"""Runtime: wire protocol, transports, controller, agent, link emulator and robot adapters."""
