@@ -19,6 +19,7 @@ FORECASTERS = {
     "cv": {},
     "kalman": {"lags": 8},
     "es": {"lags": 6, "max_train": 500},
+    "online_var": {"lags": 4},
 }
 
 

@@ -47,7 +47,10 @@ def random_delays(rng, n, deadline):
     return delays
 
 
-@pytest.mark.parametrize("name", sorted(FORECASTERS))
+OFFLINE = sorted(n for n in FORECASTERS if not make_forecaster(n, **FORECASTERS[n]).online)
+
+
+@pytest.mark.parametrize("name", OFFLINE)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_batch_and_stepwise_execute_the_same_trajectory(name, seed):
     rng = np.random.default_rng(seed)

@@ -340,3 +340,21 @@ def test_stepwise_counters_add_up(var):
         assert getattr(c, name) == np.count_nonzero(status == value)
     assert c.resynced > 0 and c.piggybacked > 0
     assert list(itertools.chain(POLICIES))  # every named policy is exercised above
+
+
+def test_an_online_forecaster_adapts_on_its_own_copy_in_both_forms():
+    from foreco.forecast import OnlineVAR
+
+    rng = np.random.default_rng(5)
+    q = arm_stream(600, seed=3)
+    model = OnlineVAR(lags=4, forgetting=0.99).fit(arm_stream(2000, seed=8))
+    before = model.coef_.copy()
+    delays = bursty_delays(rng, len(q), PERIOD)
+    policy = RecoveryPolicy()
+    batch = simulate_detailed(q, delays, model, PERIOD, policy=policy, period_s=PERIOD)
+    executed, status, core = run_stepwise(q, delays, model, PERIOD, policy)
+    np.testing.assert_array_equal(executed, batch.executed)
+    np.testing.assert_array_equal(model.coef_, before)          # the caller's model is untouched
+    assert not np.array_equal(core.forecaster.coef_, before)      # the core's copy adapted
+    frozen = simulate_detailed(q, delays, VAR(lags=4).fit(arm_stream(2000, seed=8)), PERIOD)
+    assert not np.array_equal(frozen.executed, batch.executed)

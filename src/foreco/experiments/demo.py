@@ -29,6 +29,7 @@ from foreco.experiments.controlled import (ControlledConfig, ControlledResult, r
                                            summarise_controlled, worst_run)
 from foreco.experiments.datasets import DatasetConfig, operator_datasets
 from foreco.experiments.report import atomic_write_text, markdown_table
+from foreco.experiments.variants import build_variants
 
 
 @dataclass(frozen=True)
@@ -38,17 +39,30 @@ class DemoConfig:
     data: DatasetConfig = field(default_factory=DatasetConfig)
     accuracy: AccuracyConfig = field(default_factory=AccuracyConfig)
     controlled: ControlledConfig = field(default_factory=ControlledConfig)
-    policies: tuple[str, ...] = ("hold", "ma", "var")
+    #: variants of the controlled experiment: a forecaster (at its accuracy-selected R; models
+    #: outside the accuracy experiment take VAR's R) and optional policy switches
+    policies: tuple[str, ...] = ("hold", "ma", "var", "cv", "kalman", "es", "online_var",
+                                 "var+fade", "var+limits", "var+fade+limits",
+                                 "var+fade+limits+rejoin", "var+piggyback")
     robot: str = "niryo_one"
     output_dir: str = "results"
     figures: bool = True
     quick_sweep: bool = True  # the interference sweep's --quick preset, in run_dir/sweep
 
     def __post_init__(self) -> None:
-        missing = [p for p in self.policies if p not in self.accuracy.models]
-        if missing:
-            raise ConfigError(f"policies {missing} must also be in accuracy.models "
-                              f"{list(self.accuracy.models)} (their best R comes from there)")
+        from foreco.forecast.base import registered_forecasters
+        from foreco.recovery.policy import parse_variant
+
+        known = registered_forecasters()
+        models = [parse_variant(p)[0] for p in self.policies]
+        unknown = [m for m in models if m not in known]
+        if unknown:
+            raise ConfigError(f"policies: unknown forecaster(s) {unknown}; choose from "
+                              f"{sorted(known)}")
+        if "var" not in self.accuracy.models and any(m not in self.accuracy.models
+                                                     for m in models):
+            raise ConfigError("policies outside accuracy.models take VAR's R, so "
+                              "accuracy.models must include 'var'")
 
 
 def quick_config(base: DemoConfig = DemoConfig()) -> DemoConfig:
@@ -89,8 +103,9 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     train = experienced.split(config.accuracy.alpha)[0]
     test = inexperienced.split(1.0 - config.accuracy.beta)[1]
     accuracy = run_accuracy(train, test, robot.forward_kinematics, config.accuracy, show_progress)
-    policies = {name: build_model(name, accuracy.best_lags[name]).fit(train)
-                for name in config.policies}
+    best = accuracy.best_lags
+    policies = build_variants(config.policies, lambda name: build_model(
+        name, best.get(name, best.get("var", 5))).fit(train), robot)
     controlled = run_controlled(inexperienced, policies, robot.forward_kinematics,
                                 config.controlled, show_progress)
     run_dir = _new_run_dir(Path(config.output_dir))
@@ -181,6 +196,22 @@ def _ratio_rows(summary: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _policy_rows(summary: list[dict[str, Any]], burst_len: int) -> list[dict[str, Any]]:
+    """Every variant at one burst length against plain VAR, with its safety figures."""
+    at_k = [r for r in summary if r["burst_len"] == burst_len]
+    var = next((r["rmse_mm_mean"] for r in at_k if r["policy"] == "var"), None)
+    rows = []
+    for r in sorted(at_k, key=lambda r: r["rmse_mm_mean"]):
+        row = {"policy": r["policy"], "RMSE mm": r["rmse_mm_mean"], "p95 mm": r["rmse_mm_p95"],
+               "max dev mm": r["max_dev_mm_max"]}
+        if var:
+            row["/ plain VAR"] = r["rmse_mm_mean"] / var
+        row["limit violations"] = r["violations"]
+        row["peak accel rad/s2"] = r["peak_accel"]
+        rows.append(row)
+    return rows
+
+
 def _summary_text(summary: list[dict[str, Any]], accuracy: AccuracyResult) -> str:
     lines = ["Controlled losses: mean end-effector RMSE per 30 s run [mm]",
              markdown_table(_ratio_rows(summary), digits=3),
@@ -213,6 +244,11 @@ def _report_text(config: DemoConfig, meta: dict[str, Any], accuracy: AccuracyRes
         markdown_table(_ratio_rows(summary), digits=3),
         "\nAll statistics per burst length and policy:\n",
         markdown_table(summary, digits=3),
+        f"\n### Forecasters and policies at K = {max(c.burst_lengths)}\n",
+        "Sorted by mean RMSE. Limit violations count slots whose command breaks the Niryo One's "
+        "position or velocity limits (URDF) or the 5 rad/s^2 acceleration limit, as finite "
+        "differences at the command period; peak accel is the largest such acceleration.\n",
+        markdown_table(_policy_rows(summary, max(c.burst_lengths)), digits=3),
     ]
     if "controlled" in figures:
         parts += [f"\n![controlled]({figures['controlled']})\n",
