@@ -126,6 +126,113 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _on_signals(stop) -> None:
+    """SIGINT/SIGTERM call ``stop()`` so the process can write its summary and exit 0."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop())
+
+
+def _controller(args: argparse.Namespace) -> int:
+    from foreco.runtime.controller import Controller, load_commands
+    from foreco.runtime.protocol import load_key
+
+    key = load_key(args.key_file) if args.key_file else None
+    forecaster = None
+    if args.forecast_steps:
+        from foreco.forecast.base import load_forecaster
+
+        if not args.model_file:
+            raise ValueError("'--forecast-steps' needs '--model-file'")
+        forecaster = load_forecaster(args.model_file)
+    n = None if args.duration is None else int(round(args.duration / args.period_s))
+    commands = load_commands(args.source, args.start, n, args.period_s)
+    controller = Controller(commands, args.target, args.period_s, key=key,
+                            forecaster=forecaster, forecast_steps=args.forecast_steps)
+    import threading
+
+    stop = threading.Event()
+    _on_signals(stop.set)
+    stats = controller.run(stop=stop)
+    print(f"controller: sent {stats.sent} commands to {args.target}")
+    return 0
+
+
+def _link(args: argparse.Namespace) -> int:
+    from foreco.runtime.link import Link, LinkConfig
+
+    config = LinkConfig(mode=args.mode, seed=args.seed, n_commands=args.n_commands,
+                        period_s=args.period_s, burst_len=args.burst_len, n_bursts=args.n_bursts,
+                        min_gap=args.min_gap, margin=args.min_gap,
+                        p_good_to_bad=args.p_good_to_bad, p_bad_to_good=args.p_bad_to_good,
+                        stations=args.stations, p_if=args.p_if, t_if_s=args.t_if_ms / 1e3,
+                        queue_size=args.queue_size, trace_file=args.trace)
+    link = Link(config, target=args.target, listen=args.listen)
+    _on_signals(link.stop)
+    print(f"link: {args.mode} {link.address[0]}:{link.address[1]} -> {args.target}", flush=True)
+    counts = link.run()
+    print(f"link: {counts}")
+    return 0
+
+
+def _agent(args: argparse.Namespace) -> int:
+    import json
+
+    from foreco.runtime.agent import Agent
+    from foreco.runtime.agent_config import load_agent_config
+
+    policy = None
+    if args.policy:
+        try:
+            policy = json.loads(args.policy)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"'--policy' must be a JSON table, got {args.policy!r}: {exc}") from None
+    config = load_agent_config(
+        args.config, listen=args.listen, robot=args.robot, period_s=args.period_s,
+        deadline_s=args.deadline_s, model_file=args.model_file, key_file=args.key_file,
+        robot_key_file=args.robot_key_file, policy=policy, log_file=args.log_file,
+        summary_file=args.summary_file, idle_timeout_s=args.idle_timeout,
+        exit_on_idle=True if args.exit_on_idle else None)
+    agent = Agent(config)
+    _on_signals(agent.stop)
+    print(f"agent: listening on {agent.address[0]}:{agent.address[1]}", flush=True)
+    summary = agent.run(duration_s=args.duration)
+    print(f"agent: {summary['ticks']} ticks, {summary['on_time']} on time, "
+          f"{summary['forecast']} forecast, {summary['hold']} hold, {summary['stopped']} stopped; "
+          f"{summary['rejected']} datagrams rejected")
+    return 0
+
+
+def _robot(args: argparse.Namespace) -> int:
+    from foreco.runtime.protocol import load_key
+    from foreco.runtime.robot import RobotEmulator, save_joint_states
+
+    key = load_key(args.key_file) if args.key_file else None
+    robot = RobotEmulator(args.listen, key=key, idle_timeout_s=args.idle_timeout)
+    _on_signals(robot.stop)
+    print(f"robot: listening on {robot.address[0]}:{robot.address[1]}", flush=True)
+    record = robot.run(duration_s=args.duration)
+    if args.output:
+        save_joint_states(record, args.output)
+    print(f"robot: {len(record['t_s'])} periods recorded, {record['received']} commands")
+    return 0
+
+
+def _live(args: argparse.Namespace) -> int:
+    import json
+
+    from foreco.runtime.live import LiveConfig, run_live
+
+    config = LiveConfig(duration_s=args.duration, seed=args.seed,
+                        scenarios=tuple(s for s in args.scenarios.split(",") if s),
+                        source=args.source, start=args.start, model_file=args.model_file,
+                        policy=json.loads(args.policy) if args.policy else None,
+                        output_dir=args.output_dir, figure=not args.no_figure)
+    run_live(config)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``foreco`` argument parser."""
     from foreco import __version__
@@ -202,6 +309,76 @@ def build_parser() -> argparse.ArgumentParser:
                                                        "Parquet of a results folder")
     sweep_report.add_argument("results_dir", type=Path)
     sweep_report.set_defaults(func=_sweep)
+
+    ctl = sub.add_parser("controller", help="replay a trajectory as UDP joint commands")
+    ctl.add_argument("--target", required=True, help="HOST:PORT of the link or agent")
+    ctl.add_argument("--source", default="inexperienced",
+                     help="inexperienced | experienced | synthetic:PROFILE:N:SEED | file")
+    ctl.add_argument("--start", type=int, default=0, help="first command to replay")
+    ctl.add_argument("--duration", type=float, help="seconds to send (default: all)")
+    ctl.add_argument("--period-s", type=float, default=0.02)
+    ctl.add_argument("--key-file", help="HMAC key file (authenticate every command)")
+    ctl.add_argument("--model-file", help="forecaster for piggybacked forecasts")
+    ctl.add_argument("--forecast-steps", type=int, default=0, help="piggybacked steps k")
+    ctl.set_defaults(func=_controller)
+
+    lnk = sub.add_parser("link", help="UDP proxy impairing commands with a seeded channel")
+    lnk.add_argument("--listen", default="127.0.0.1:0")
+    lnk.add_argument("--target", required=True, help="HOST:PORT of the agent")
+    lnk.add_argument("--mode", default="perfect", help="perfect | bursts | gilbert | wifi | trace")
+    lnk.add_argument("--seed", type=int, default=0)
+    lnk.add_argument("--n-commands", type=int, default=1500, help="commands the model covers")
+    lnk.add_argument("--period-s", type=float, default=0.02)
+    lnk.add_argument("--burst-len", type=int, default=10, help="bursts: K consecutive losses")
+    lnk.add_argument("--n-bursts", type=int, default=5)
+    lnk.add_argument("--min-gap", type=int, default=25, help="bursts: delivered commands between")
+    lnk.add_argument("--p-good-to-bad", type=float, default=0.01)
+    lnk.add_argument("--p-bad-to-good", type=float, default=0.1)
+    lnk.add_argument("--stations", type=int, default=25, help="wifi: robots on the channel")
+    lnk.add_argument("--p-if", type=float, default=0.3, help="wifi: interferer activity")
+    lnk.add_argument("--t-if-ms", type=float, default=10.0, help="wifi: interferer window [ms]")
+    lnk.add_argument("--queue-size", type=int, default=10, help="wifi: AP queue Q")
+    lnk.add_argument("--trace", help="trace: recorded delay trace CSV")
+    lnk.set_defaults(func=_link)
+
+    agt = sub.add_parser("agent", help="the FoReCo agent between the network and the robot")
+    agt.add_argument("--config", type=Path, help="TOML file with an [agent] table")
+    agt.add_argument("--listen", help="HOST:PORT to bind (default 127.0.0.1:0)")
+    agt.add_argument("--robot", help="HOST:PORT of the robot driver")
+    agt.add_argument("--period-s", type=float)
+    agt.add_argument("--deadline-s", type=float, help="default: one period")
+    agt.add_argument("--model-file", help="forecaster (default: Hold, the stock robot)")
+    agt.add_argument("--key-file", help="HMAC key file: authentication required")
+    agt.add_argument("--robot-key-file", help="key tagging the datagrams to the robot")
+    agt.add_argument("--policy", help='policy switches as JSON, e.g. \'{"fade": {"after": 10}}\'')
+    agt.add_argument("--log-file", help="tick log (CSV)")
+    agt.add_argument("--summary-file", help="telemetry summary (JSON, written at exit)")
+    agt.add_argument("--idle-timeout", type=float, help="end the session after this silence [s]")
+    agt.add_argument("--exit-on-idle", action="store_true", help="exit when the session ends")
+    agt.add_argument("--duration", type=float, help="exit after this many seconds")
+    agt.set_defaults(func=_agent)
+
+    rbt = sub.add_parser("robot", help="emulated Niryo One: servo model, joint states recorded")
+    rbt.add_argument("--listen", default="127.0.0.1:0")
+    rbt.add_argument("--key-file", help="key the agent tags its datagrams with")
+    rbt.add_argument("--idle-timeout", type=float, default=2.0)
+    rbt.add_argument("--duration", type=float)
+    rbt.add_argument("-o", "--output", help="joint states file (.npz or .csv)")
+    rbt.set_defaults(func=_robot)
+
+    live = sub.add_parser("live", help="controller, link, agent and robot on 127.0.0.1, "
+                                       "without and with FoReCo; report + figure")
+    live.add_argument("--duration", type=float, default=30.0, help="seconds per run (30)")
+    live.add_argument("--scenarios", default="bursts5,bursts10,bursts25,jammer",
+                      help="comma list of burstsK, jammer, gilbert, perfect")
+    live.add_argument("--seed", type=int, default=0)
+    live.add_argument("--source", default="inexperienced", help="operator to replay")
+    live.add_argument("--start", type=int, default=0)
+    live.add_argument("--model-file", help="FoReCo model (default: VAR(5) on the experienced operator)")
+    live.add_argument("--policy", help="FoReCo policy switches as JSON")
+    live.add_argument("--output-dir", default="results/live")
+    live.add_argument("--no-figure", action="store_true")
+    live.set_defaults(func=_live)
     return parser
 
 

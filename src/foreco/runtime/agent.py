@@ -1,0 +1,265 @@
+"""The FoReCo agent: between the network and the robot driver, one tick per period.
+
+The agent receives commands on a UDP socket, validates each with the
+:class:`~foreco.runtime.protocol.Decoder` (authentication, limits, replay window), offers the
+valid ones to a :class:`~foreco.recovery.RecoveryCore` with their arrival time on the core's
+clock, and once per period, at slot time + deadline, ticks the core and sends the executed
+command to the robot (UDP, and/or a Python callback). Forged, tampered, replayed or malformed
+datagrams never reach the core: they are counted by reason and dropped.
+
+One thread runs everything: it waits on the socket until the next slot time, draining
+datagrams (a bounded batch at a time, so a flood cannot delay a tick by more than one batch),
+and ticks every slot whose time has come, in order, logging each one. A tick that runs more
+than one period after its slot time is a *deadline miss caused by the agent itself*
+(``agent_deadline_misses``): the robot would have missed a period whatever the network did.
+
+Sessions and the clock: see :mod:`foreco.runtime.clock`. The first valid command opens a
+session: its send time, minus ``seq * period``, fixes the session's slot schedule; slots count
+from that command's sequence number. A controller restart (the decoder's replay guard accepts
+a sequence restart with a later send time) opens a new session. After ``idle_timeout_s``
+without a valid command the session ends: the agent stops ticking, the robot keeps its last
+set-point, and the summary records an ``idle`` event; with a fade policy the arm has already
+faded, held and reported STOPPED (``fade.stop_after`` periods) before that.
+"""
+
+from __future__ import annotations
+
+import select
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from foreco.runtime.agent_config import AgentConfig, AgentSetup, prepare_agent
+from foreco.runtime.clock import (Schedule, lateness_percentiles_us, monotonic_ns,
+                                  wall_minus_monotonic_ns)
+from foreco.runtime.net import bind_udp, parse_endpoint, udp_sender
+from foreco.runtime.protocol import Command, encode
+from foreco.runtime.telemetry import TickLog, write_json_atomic
+
+__all__ = ["Agent"]
+
+_BATCH = 256  # datagrams drained between two clock checks
+_CORE_COUNTERS = ("late", "duplicate", "out_of_window", "malformed", "limited", "resynced",
+                  "piggybacked")
+
+
+class Agent:
+    """A running FoReCo agent (build it, then call :meth:`run`; :meth:`stop` from anywhere).
+
+    Parameters
+    ----------
+    config : AgentConfig or AgentSetup
+        Settings, or what :func:`~foreco.runtime.agent_config.prepare_agent` already loaded.
+    sink : callable, optional
+        ``sink(slot, q_exec, status)`` called on every tick (embedding without UDP).
+
+    Attributes
+    ----------
+    address : (str, int)
+        The bound address.
+    """
+
+    def __init__(self, config: AgentConfig | AgentSetup,
+                 sink: Callable[[int, np.ndarray, object], None] | None = None) -> None:
+        setup = config if isinstance(config, AgentSetup) else prepare_agent(config)
+        self.setup = setup
+        self.config = cfg = setup.config
+        self.decoder = setup.decoder
+        self.sink = sink
+        self._robot = None if not cfg.robot else parse_endpoint(cfg.robot, "robot")
+        self._period_ns = int(round(cfg.period_s * 1e9))
+        deadline = cfg.period_s if cfg.deadline_s is None else cfg.deadline_s
+        self._deadline_s = deadline
+        self._deadline_ns = int(round(deadline * 1e9))
+        self._offset_ns = wall_minus_monotonic_ns()
+        self.sock = bind_udp(cfg.listen, name="agent.listen")  # last: config errors come first
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self._out = udp_sender()
+        self._stop = threading.Event()
+        self.log = TickLog(cfg.log_file, cfg.joint_count, cfg.flush_interval_s)
+        self.received = 0
+        self.ticks = 0
+        self.status_counts: dict[str, int] = {}
+        self.lateness_ns: list[int] = []
+        self.agent_deadline_misses = 0
+        self.robot_sent = 0
+        self.sessions = 0
+        self.events: list[dict] = []
+        self.core_totals = dict.fromkeys(_CORE_COUNTERS, 0)
+        self.longest_burst = 0
+        self.before_session = 0
+        self._core = None
+        self._gripper = 0.0
+        self._accepted: set[int] = set()
+        self._slot_base = 0  # agent slot number of the session's slot 0
+
+    # ------------------------------------------------------------------ control
+    def stop(self) -> None:
+        """Ask :meth:`run` to return (thread- and signal-safe)."""
+        self._stop.set()
+
+    def run(self, duration_s: float | None = None) -> dict:
+        """Serve until :meth:`stop` (or ``duration_s``, or idle with ``exit_on_idle``); write the
+        summary file and return the summary."""
+        end = None if duration_s is None else monotonic_ns() + int(duration_s * 1e9)
+        try:
+            self._loop(end)
+        finally:
+            if self._core is not None:
+                self._end_session("stopped")
+            self.log.close()
+            self.sock.close()
+            summary = self.summary()
+            if self.config.summary_file:
+                write_json_atomic(self.config.summary_file, summary)
+        return summary
+
+    # ------------------------------------------------------------------ loop
+    def _loop(self, end_ns: int | None) -> None:
+        sock, idle_ns = self.sock, int(self.config.idle_timeout_s * 1e9)
+        while not self._stop.is_set():
+            now = monotonic_ns()
+            if end_ns is not None and now >= end_ns:
+                return
+            if self._core is not None:
+                due = self._schedule.time_ns(self._next)
+                if now >= due:
+                    self._tick(now, due)
+                    continue
+                if now - self._last_valid_ns > idle_ns:
+                    self._end_session("idle")
+                    if self.config.exit_on_idle:
+                        return
+                    continue
+                timeout = min(due - now, 100_000_000) / 1e9
+            else:
+                timeout = 0.1
+            self.log.maybe_flush(now)
+            readable, _, _ = select.select([sock], [], [], timeout)
+            if readable:
+                self._drain(sock)
+
+    def _drain(self, sock) -> None:
+        decode = self.decoder.decode
+        for _ in range(_BATCH):
+            try:
+                data = sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            now = monotonic_ns()
+            self.received += 1
+            command = decode(data)
+            if command is not None:
+                self._accept(command, now)
+
+    def _accept(self, command: Command, now_ns: int) -> None:
+        restarts = self.decoder.guard.restarts
+        if self._core is not None and restarts != self._restarts:
+            self._end_session("restart")
+        if self._core is None:
+            self._open_session(command)
+        self._last_valid_ns = now_ns
+        self._gripper = command.gripper
+        slot = command.seq - self._seq0
+        if slot < 0:
+            self.before_session += 1
+            return
+        t_s = (now_ns - self._schedule.t0_ns) / 1e9
+        if self._core.on_command(slot, command.joints, t_s, command.forecast):
+            self._accepted.add(slot)
+
+    def _open_session(self, command: Command) -> None:
+        from foreco.recovery import RecoveryCore
+
+        setup = self.setup
+        self._core = RecoveryCore(setup.forecaster, self.config.period_s, self._deadline_s,
+                                  initial=np.array(command.joints), policy=setup.policy)
+        self._seq0 = command.seq
+        epoch_wall = command.sent_ns - self.config.clock_offset_ns  # send time of this command
+        epoch_mono = epoch_wall - self._offset_ns
+        self._schedule = Schedule(epoch_mono, self.config.period_s, self._deadline_ns)
+        self._next = 0
+        self._restarts = self.decoder.guard.restarts
+        self._accepted.clear()
+        self.sessions += 1
+        self.events.append({"event": "session", "slot": self.ticks, "seq": int(command.seq),
+                            "wall_ns": time.time_ns()})
+
+    def _end_session(self, reason: str) -> None:
+        counters = self._core.counters
+        for name in _CORE_COUNTERS:
+            self.core_totals[name] += getattr(counters, name)
+        self.longest_burst = max(self.longest_burst, counters.longest_burst)
+        self.events.append({"event": reason, "slot": self.ticks, "wall_ns": time.time_ns(),
+                            "session_ticks": self._next})
+        self._core = None
+        self.log.maybe_flush(1 << 62)
+
+    def _tick(self, now_ns: int, due_ns: int) -> None:
+        slot = self._next
+        received = slot in self._accepted
+        self._accepted.discard(slot)
+        q, status = self._core.tick(slot)
+        self._next = slot + 1
+        lateness = now_ns - due_ns
+        self.lateness_ns.append(lateness)
+        if lateness > self._period_ns:
+            self.agent_deadline_misses += 1
+        name = status.name
+        self.status_counts[name] = self.status_counts.get(name, 0) + 1
+        if self._robot is not None:
+            try:
+                self._out.sendto(encode(Command(seq=self.ticks, sent_ns=time.time_ns(), joints=q,
+                                                gripper=self._gripper),
+                                        key=self.setup.robot_key), self._robot)
+                self.robot_sent += 1
+            except OSError:
+                pass
+        if self.sink is not None:
+            self.sink(self.ticks, q, status)
+        self.log.write(self.ticks, self._seq0 + slot, name, received, lateness, q)
+        self.ticks += 1
+
+    # ------------------------------------------------------------------ telemetry
+    def summary(self) -> dict:
+        """Telemetry: counts (every tick has exactly one status), rejections, jitter."""
+        from foreco import __version__
+
+        totals = dict(self.core_totals)
+        longest = self.longest_burst
+        if self._core is not None:
+            for name in _CORE_COUNTERS:
+                totals[name] += getattr(self._core.counters, name)
+            longest = max(longest, self._core.counters.longest_burst)
+        statuses = {name.lower(): self.status_counts.get(name, 0)
+                    for name in ("ON_TIME", "FORECAST", "HOLD", "STOPPED", "REJOIN")}
+        missed = self.ticks - statuses["on_time"] - statuses["rejoin"]
+        return {
+            "foreco_version": __version__,
+            "config": self.config.to_dict(),
+            "policy": self.setup.policy.label(),
+            "forecaster": repr(self.setup.forecaster),
+            "authenticated": self.setup.key is not None,
+            "ticks": self.ticks,
+            **statuses,
+            "missed_slots": missed,
+            "lost": max(0, missed - totals["late"]),
+            **totals,
+            "longest_burst": longest,
+            "received": self.received,
+            "accepted": self.decoder.accepted,
+            "rejected": self.decoder.rejected,
+            "rejections": {k: v for k, v in self.decoder.rejections.items() if v},
+            "before_session": self.before_session,
+            "robot_sent": self.robot_sent,
+            "agent_deadline_misses": self.agent_deadline_misses,
+            "tick_lateness": lateness_percentiles_us(self.lateness_ns),
+            "sessions": self.sessions,
+            "events": self.events,
+            "log_rows": self.log.rows,
+        }

@@ -1,0 +1,185 @@
+"""Agent configuration: a frozen dataclass, TOML loading, and the start-up checks.
+
+Everything that can be wrong is found by :func:`prepare_agent` before the agent binds its
+socket, and raised as a :class:`~foreco.errors.ConfigError` naming the field and the value:
+a missing or corrupt model file, a bad key file, an unknown policy switch, a model for another
+number of joints.
+
+TOML (``foreco agent --config agent.toml``; CLI flags override)::
+
+    [agent]
+    listen = "127.0.0.1:9001"      # where commands arrive (from the link or the controller)
+    robot = "127.0.0.1:9002"       # where executed commands go (omit: nowhere)
+    period_s = 0.02
+    model_file = "var5.npz"        # omit: Hold (the stock robot)
+    key_file = "agent.key"         # omit: no authentication
+    log_file = "ticks.csv"
+    summary_file = "summary.json"
+    idle_timeout_s = 2.0
+
+    [agent.policy]                 # foreco.recovery.policy_from_mapping
+    fade = {after = 10}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from foreco.errors import ConfigError, ForecoError
+
+__all__ = ["AgentConfig", "AgentSetup", "load_agent_config", "prepare_agent"]
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Settings of :class:`foreco.runtime.agent.Agent`.
+
+    Parameters
+    ----------
+    listen : str
+        ``HOST:PORT`` the agent binds (port 0: a free one).
+    robot : str, optional
+        ``HOST:PORT`` of the robot driver; executed commands go there, one per tick.
+    joint_count : int
+        d of every command.
+    period_s : float
+        Omega.
+    deadline_s : float, optional
+        A command is on time iff it arrives within this after its send time (default: one
+        period, the paper's tau = 0).
+    model_file : str, optional
+        Forecaster saved with ``foreco train`` (default: Hold, the stock robot).
+    key_file : str, optional
+        HMAC key file; with it every command must be authenticated.
+    robot_key_file : str, optional
+        Key that tags the datagrams sent to the robot (default: untagged).
+    policy : dict, optional
+        Policy switches for :func:`foreco.recovery.policy_from_mapping`.
+    limits_robot : str, optional
+        Robot whose URDF joint limits the decoder enforces (default ``"niryo_one"``;
+        ``""`` disables the check).
+    log_file, summary_file : str, optional
+        Tick log (CSV) and telemetry summary (JSON, written atomically at exit).
+    idle_timeout_s : float
+        After this long without a valid command the session ends: ticking stops (the robot
+        keeps its last set-point) until a new command arrives.
+    exit_on_idle : bool
+        Return from ``run`` when the session ends.
+    flush_interval_s : float
+        Tick log flush interval.
+    clock_offset_ns : int
+        Known offset controller wall clock minus agent wall clock (see
+        :mod:`foreco.runtime.clock`).
+    """
+
+    listen: str = "127.0.0.1:0"
+    robot: str | None = None
+    joint_count: int = 6
+    period_s: float = 0.02
+    deadline_s: float | None = None
+    model_file: str | None = None
+    key_file: str | None = None
+    robot_key_file: str | None = None
+    policy: dict | None = None
+    limits_robot: str = "niryo_one"
+    log_file: str | None = None
+    summary_file: str | None = None
+    idle_timeout_s: float = 2.0
+    exit_on_idle: bool = False
+    flush_interval_s: float = 0.25
+    clock_offset_ns: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("period_s", "idle_timeout_s", "flush_interval_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not np.isfinite(value) or value <= 0:
+                raise ConfigError(f"'agent.{name}' must be a number > 0, got {value!r}")
+        if self.deadline_s is not None and not (isinstance(self.deadline_s, (int, float))
+                                                and 0 <= self.deadline_s < 1e3):
+            raise ConfigError(f"'agent.deadline_s' must be a number >= 0, got {self.deadline_s!r}")
+        if isinstance(self.joint_count, bool) or not isinstance(self.joint_count, int) \
+                or not 1 <= self.joint_count <= 16:
+            raise ConfigError(f"'agent.joint_count' must be an int in 1..16, got {self.joint_count!r}")
+        if self.policy is not None and not isinstance(self.policy, dict):
+            raise ConfigError(f"'agent.policy' must be a table of switches, got {self.policy!r}")
+
+    def to_dict(self) -> dict:
+        """Plain data for the summary."""
+        return dataclasses.asdict(self)
+
+
+def load_agent_config(path=None, **overrides: Any) -> AgentConfig:
+    """Read ``[agent]`` from a TOML file (if given), then apply non-None ``overrides``."""
+    from foreco.config import config_from_mapping, load_toml_config
+
+    base = load_toml_config(AgentConfig, path, section="agent") if path else AgentConfig()
+    values = {k: v for k, v in overrides.items() if v is not None}
+    if not values:
+        return base
+    merged = {**base.to_dict(), **values}
+    return config_from_mapping(AgentConfig, merged, where="agent")
+
+
+@dataclass
+class AgentSetup:
+    """What :func:`prepare_agent` loaded: the forecaster, keys, policy and decoder."""
+
+    config: AgentConfig
+    forecaster: Any
+    policy: Any
+    key: bytes | None
+    robot_key: bytes | None
+    decoder: Any
+
+
+def _hold(d: int):
+    from foreco.forecast.simple import Hold
+
+    return Hold().fit(np.zeros((4, d)))
+
+
+def prepare_agent(config: AgentConfig) -> AgentSetup:
+    """Load and check everything the agent needs; raises ConfigError with a readable message."""
+    from foreco.recovery import policy_from_mapping
+    from foreco.runtime.protocol import Decoder, load_key
+
+    if config.model_file:
+        from foreco.forecast.base import load_forecaster
+
+        try:
+            forecaster = load_forecaster(config.model_file)
+        except ForecoError as exc:
+            raise ConfigError(f"'agent.model_file' = {config.model_file!r}: {exc}") from None
+        except Exception as exc:  # a corrupt archive can raise anything numpy raises
+            raise ConfigError(f"'agent.model_file' = {config.model_file!r} cannot be loaded: "
+                              f"{type(exc).__name__}: {exc}") from None
+        if forecaster.n_features_ != config.joint_count:
+            raise ConfigError(f"'agent.model_file' = {config.model_file!r} forecasts "
+                              f"{forecaster.n_features_} joints, 'agent.joint_count' is "
+                              f"{config.joint_count}")
+    else:
+        forecaster = _hold(config.joint_count)
+    try:
+        policy = policy_from_mapping(config.policy)
+        policy.check_joints(config.joint_count)
+    except ForecoError as exc:
+        raise ConfigError(f"'agent.policy' = {config.policy!r}: {exc}") from None
+    key = load_key(config.key_file) if config.key_file else None
+    robot_key = load_key(config.robot_key_file) if config.robot_key_file else None
+    limits = None
+    if config.limits_robot:
+        from foreco.robot import load_robot
+
+        try:
+            robot = load_robot(config.limits_robot)
+        except ForecoError as exc:
+            raise ConfigError(f"'agent.limits_robot' = {config.limits_robot!r}: {exc}") from None
+        if robot.n_joints == config.joint_count:
+            limits = robot
+    decoder = Decoder(config.joint_count, key=key, limits=limits)
+    return AgentSetup(config, forecaster, policy, key, robot_key, decoder)

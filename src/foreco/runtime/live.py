@@ -1,0 +1,234 @@
+"""``foreco live``: controller -> link -> agent -> robot on 127.0.0.1, without and with FoReCo.
+
+Each *run* starts the four processes as threads of one Python process, each bound to a free
+port on 127.0.0.1: the controller replays ``duration_s`` of the inexperienced operator (the
+paper's test operator), the link impairs it with a seeded channel, the agent recovers it, the
+robot emulator executes it on the servo model and records its joint states. Each *scenario*
+(one channel) is run twice with the same seed, hence the same impaired commands:
+
+* ``hold``: the stock robot (Hold: repeat the last command on a miss), plain policy;
+* ``foreco``: VAR(R) trained on the experienced operator, plus the optional policy.
+
+Scenarios: ``burstsK`` (the paper's controlled experiment: bursts of exactly K consecutive
+losses, up to ``n_bursts`` per run, >= ``min_gap`` commands apart) and ``jammer`` (the 802.11
+model with a strong interferer: ``stations`` robots, ``p_if``, ``t_if_s``, AP queue; late and
+lost commands, like the paper's jammer experiment); ``gilbert`` (Gilbert-Elliott bursts).
+
+Metric: the *ideal* trajectory is the controller's commands run through the same servo model
+(same configuration and initial pose) over a perfect link; ``rmse_robot_mm`` is the end-effector
+RMSE of the robot's recorded joint states against it, period by period. ``rmse_commands_mm``
+compares the commands the agent executed with the commands sent (no servo), the quantity the
+simulator reports.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import secrets
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from foreco.errors import ConfigError
+from foreco.runtime.link import LinkConfig, burst_count_for
+
+__all__ = ["LiveConfig", "run_live", "run_pipeline", "scenario_link"]
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """Settings of :func:`run_live`."""
+
+    duration_s: float = 30.0
+    period_s: float = 0.02
+    scenarios: tuple = ("bursts5", "bursts10", "bursts25", "jammer")
+    seed: int = 0
+    source: str = "inexperienced"
+    start: int = 0
+    lags: int = 5
+    model_file: str | None = None
+    policy: dict | None = None
+    n_bursts: int = 5
+    min_gap: int = 25
+    stations: int = 25
+    p_if: float = 0.3
+    t_if_s: float = 0.01
+    queue_size: int = 10
+    authenticate: bool = True
+    output_dir: str = "results/live"
+    figure: bool = True
+
+    def __post_init__(self) -> None:
+        if not float(self.duration_s) > 0:
+            raise ConfigError(f"'live.duration_s' must be > 0, got {self.duration_s!r}")
+        for name in self.scenarios:
+            scenario_link(self, name)  # raises on an unknown scenario
+
+    @property
+    def n_commands(self) -> int:
+        """Commands per run."""
+        return max(1, int(round(self.duration_s / self.period_s)))
+
+
+def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
+    """The link config of scenario ``name`` (``burstsK``, ``jammer``, ``gilbert``, ``perfect``)."""
+    n = config.n_commands
+    common = dict(seed=config.seed, n_commands=n, period_s=config.period_s)
+    if name.startswith("bursts"):
+        try:
+            k = int(name[len("bursts"):])
+        except ValueError:
+            raise ConfigError(f"scenario {name!r}: write burstsK with K an integer, e.g. "
+                              f"bursts10") from None
+        count = burst_count_for(n, k, config.n_bursts, config.min_gap, config.min_gap)
+        if count < 1:
+            raise ConfigError(f"scenario {name!r}: {config.duration_s} s ({n} commands) is too "
+                              f"short for a burst of {k} losses plus {config.min_gap} commands "
+                              f"of margin and gap")
+        return LinkConfig(mode="bursts", burst_len=k, n_bursts=count, min_gap=config.min_gap,
+                          margin=config.min_gap, **common)
+    if name == "jammer":
+        return LinkConfig(mode="wifi", stations=config.stations, p_if=config.p_if,
+                          t_if_s=config.t_if_s, queue_size=config.queue_size, **common)
+    if name == "gilbert":
+        return LinkConfig(mode="gilbert", p_good_to_bad=0.02, p_bad_to_good=0.1, **common)
+    if name == "perfect":
+        return LinkConfig(mode="perfect", **common)
+    raise ConfigError(f"unknown scenario {name!r}; use burstsK (e.g. bursts10), jammer, "
+                      f"gilbert or perfect")
+
+
+def run_pipeline(commands: np.ndarray, link_config: LinkConfig, setup, servo=None,
+                 key: bytes | None = None) -> dict:
+    """One run: robot, agent and link threads, the controller in this thread.
+
+    Parameters
+    ----------
+    commands : ndarray of shape (T, d)
+    link_config : LinkConfig
+    setup : AgentSetup
+        From :func:`~foreco.runtime.agent_config.prepare_agent` (``listen``/``robot`` of its
+        config are replaced by free ports).
+    servo : ServoConfig, optional
+    key : bytes, optional
+        The controller's key (must match the agent's).
+
+    Returns
+    -------
+    dict
+        ``agent`` (summary), ``link`` (counts), ``controller`` (stats), ``robot`` (record),
+        ``executed`` (ndarray (ticks, d)), ``status`` (list of names).
+    """
+    from foreco.runtime.agent import Agent
+    from foreco.runtime.controller import Controller
+    from foreco.runtime.link import Link
+    from foreco.runtime.net import format_endpoint
+    from foreco.runtime.robot import RobotEmulator
+
+    from foreco.experiments.metrics import longest_run
+    from foreco.runtime.link import link_delays
+
+    delays = link_delays(link_config)
+    # the agent exits once the controller is done; a burst must not look like the end
+    idle = 0.3 + setup.config.period_s * (longest_run(~(delays <= setup.config.period_s)) + 4)
+    robot = RobotEmulator(servo=servo, initial=commands[0], idle_timeout_s=idle + 0.3)
+    cfg = dataclasses.replace(setup.config, listen="127.0.0.1:0",
+                              robot=format_endpoint(robot.address), idle_timeout_s=idle,
+                              exit_on_idle=True)
+    executed, status = [], []
+
+    def sink(slot, q, st):
+        executed.append(np.array(q))
+        status.append(st.name)
+
+    agent = Agent(dataclasses.replace(setup, config=cfg), sink=sink)
+    link = Link(link_config, target=agent.address, delays_s=delays)
+    controller = Controller(commands, link.address, period_s=cfg.period_s, key=key)
+    out: dict = {}
+    threads = [threading.Thread(target=lambda: out.__setitem__("robot", robot.run()), daemon=True),
+               threading.Thread(target=lambda: out.__setitem__("agent", agent.run()), daemon=True),
+               threading.Thread(target=lambda: out.__setitem__("link", link.run()), daemon=True)]
+    for thread in threads:
+        thread.start()
+    try:
+        controller.run(start_delay_s=0.2)
+    finally:
+        threads[1].join(timeout=30)
+        agent.stop()
+        threads[1].join()
+        link.stop()
+        threads[2].join()
+        threads[0].join(timeout=30)
+        robot.stop()
+        threads[0].join()
+    out["controller"] = controller.stats.to_dict()
+    out["executed"] = np.array(executed).reshape(-1, commands.shape[1])
+    out["status"] = status
+    return out
+
+
+def _var_model(config: LiveConfig):
+    """VAR(lags) trained on the experienced operator (cached under the output folder)."""
+    from foreco.forecast.base import load_forecaster
+
+    if config.model_file:
+        return load_forecaster(config.model_file)
+    from foreco.experiments.datasets import DatasetConfig, operator_dataset
+    from foreco.forecast.var import VAR
+
+    path = Path(config.output_dir) / f"var{config.lags}-experienced-p{config.period_s:g}.npz"
+    if path.is_file():
+        return load_forecaster(path)
+    model = VAR(lags=config.lags).fit(operator_dataset("experienced",
+                                                       DatasetConfig(period_s=config.period_s)))
+    model.save(path)
+    return model
+
+
+def run_live(config: LiveConfig, log=print) -> dict:
+    """Every scenario, without and with FoReCo; writes ``live.json``, ``live.md``, joint
+    states and the figure into ``config.output_dir``; returns the report data."""
+    from foreco.runtime.agent_config import AgentConfig, prepare_agent
+    from foreco.runtime.controller import load_commands
+    from foreco.runtime.live_report import run_metrics, write_live_report
+    from foreco.runtime.robot import save_joint_states
+    from foreco.runtime.servo import ServoConfig
+
+    import sys
+
+    sys.setswitchinterval(1e-4)  # four loops share one interpreter: hand the GIL over quickly
+    out_dir = Path(config.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    commands = load_commands(config.source, config.start, config.n_commands, config.period_s)
+    servo = ServoConfig(n_joints=commands.shape[1], period_s=config.period_s,
+                        initial_position=tuple(commands[0]))
+    key = secrets.token_bytes(32) if config.authenticate else None
+    base = AgentConfig(joint_count=commands.shape[1], period_s=config.period_s)
+    hold = prepare_agent(base)
+    foreco = prepare_agent(dataclasses.replace(base, policy=config.policy))
+    foreco.forecaster = _var_model(config)
+    for item in (hold, foreco):
+        if key is not None:
+            item.decoder = type(item.decoder)(commands.shape[1], key=key,
+                                              limits=item.decoder.limits)
+            item.key = key
+    runs = []
+    for name in config.scenarios:
+        link_config = scenario_link(config, name)
+        for variant, setup in (("hold", hold), ("foreco", foreco)):
+            setup.decoder.guard.reset()
+            setup.decoder.reset_counters()
+            log(f"live: {name} / {variant}: {config.duration_s:g} s ...")
+            result = run_pipeline(commands, link_config, setup, servo, key)
+            metrics = run_metrics(commands, result, servo)
+            runs.append({"scenario": name, "variant": variant, "link_config": link_config.to_dict(),
+                         "policy": setup.policy.label(), "forecaster": repr(setup.forecaster),
+                         **metrics, "agent": result["agent"], "link": result["link"],
+                         "controller": result["controller"]})
+            save_joint_states({**result["robot"], "executed": result["executed"]},
+                              out_dir / f"joint_states-{name}-{variant}.npz")
+            log(f"live: {name} / {variant}: rmse robot {metrics['rmse_robot_mm']:.2f} mm, "
+                f"commands {metrics['rmse_commands_mm']:.2f} mm")
+    return write_live_report(config, commands, servo, runs, out_dir, log=log)
