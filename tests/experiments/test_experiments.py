@@ -95,7 +95,14 @@ def test_quick_demo_writes_a_complete_report(tmp_path):
                  "sweep/report.md", "sweep/heatmaps.png"):
         assert (report.parent / name).stat().st_size > 1000
     assert "sweep/report.md" in text
+    assert "Forecasters and policies at K = 25" in text
     payload = json.loads((report.parent / "results.json").read_text())
+    summary = payload["controlled"]["summary"]
+    assert {r["policy"] for r in summary} == set(config.policies)
+    for row in summary:  # every variant with the limits switch stays inside the limits
+        if "limits" in row["policy"]:
+            assert row["violations"] == 0 and row["peak_accel"] <= 5.0 + 1e-6
+    assert any(r["violations"] > 0 for r in summary if r["policy"] == "var")
     assert payload["config"]["data"]["n_commands"] == 12_000
     # same seed, same numbers (second run reads the cached data)
     again = run_demo(config, show_progress=False)

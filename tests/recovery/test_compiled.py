@@ -30,9 +30,10 @@ ENGINES = ["python"] + (["numba"] if HAVE_NUMBA else [])
 # fitted once: VAR on smooth sinusoids is nearly collinear (cond ~1e6) and slightly unstable, the
 # hardest case for agreement, since rounding differences grow over every burst
 TRAIN = smooth_stream(2000, seed=99)
-# offline models: an online one runs through the policy stream (tests/recovery/test_policy.py)
+# the linear (compilable) models; the online one runs through the policy stream
+# (tests/recovery/test_policy.py), Seq2Seq through the python engine (tests/recovery/test_core.py)
 MODELS = {name: make_forecaster(name, **FORECASTERS[name]).fit(TRAIN) for name in FORECASTERS
-          if not make_forecaster(name, **FORECASTERS[name]).online}
+          if name != "seq2seq" and not make_forecaster(name, **FORECASTERS[name]).online}
 MODELS["var3"] = VAR(lags=3).fit(smooth_stream(1000, seed=5))
 MODELS["var1n"] = VAR(lags=1, trend="n").fit(TRAIN)
 MODELS["ma1"] = MovingAverage(lags=1).fit(TRAIN)

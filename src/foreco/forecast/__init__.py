@@ -10,13 +10,14 @@ from foreco.forecast.base import (
 )
 from foreco.forecast.kalman import Kalman
 from foreco.forecast.online import OnlineVAR
+from foreco.forecast.seq2seq import Seq2Seq
 from foreco.forecast.simple import ConstantVelocity, Hold, MovingAverage
 from foreco.forecast.smoothing import ExponentialSmoothing
 from foreco.forecast.var import VAR, companion_matrix, fit_var_ols, var_forecast
 
 __all__ = [
     "ConstantVelocity", "ExponentialSmoothing", "Forecaster", "ForecastStream", "Hold",
-    "Kalman", "MovingAverage", "OnlineVAR", "VAR",
+    "Kalman", "MovingAverage", "OnlineVAR", "Seq2Seq", "VAR",
     "check_is_fitted", "companion_matrix", "fit_var_ols", "load_forecaster",
     "make_forecaster", "registered_forecasters", "var_forecast",
 ]
