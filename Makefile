@@ -29,6 +29,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_fk.py
 	$(PY) benchmarks/bench_queue.py
 	$(PY) benchmarks/bench_recovery.py
+	$(PY) benchmarks/bench_forecasters.py
+	$(PY) benchmarks/bench_live.py --duration 20
 
 clean:
 	rm -rf $(VENV) results .cache build *.egg-info src/*.egg-info
