@@ -51,6 +51,7 @@ import numpy as np
 
 from foreco.errors import ConfigError, DataError
 from foreco.forecast.base import Forecaster
+from foreco.forecast.perjoint import PerJointLinear
 
 #: prior variance scale of velocity (times T^2) and acceleration (times T^4), in units of r
 PRIOR_SCALE = 1e8
@@ -155,7 +156,7 @@ def _best_scaled_ratio(windows: np.ndarray, target: np.ndarray) -> float:
     return 10.0 ** float(best.x)
 
 
-class Kalman(Forecaster):
+class Kalman(PerJointLinear, Forecaster):
     """Independent per-joint constant-acceleration Kalman filter over the last R commands.
 
     See the module docstring for the model, the prior and the fit.
@@ -222,17 +223,4 @@ class Kalman(Forecaster):
         lags, period = int(self.lags), float(self.period_s)
         self.weights_ = np.stack([kalman_weights(lags, period, r) for r in ratios], axis=1)
 
-    # -- forecast ---------------------------------------------------------------------------
-    def _predict_next(self, window: np.ndarray) -> np.ndarray:
-        return np.einsum("rd,rd->d", self.weights_, window)
-
-    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
-        return np.einsum("nrd,rd->nd", windows, self.weights_)
-
-    def _linear_form(self) -> tuple[np.ndarray, np.ndarray]:
-        """Block-diagonal weights of shape (d, R*d) on the flattened window, zero intercept."""
-        lags, d = self.weights_.shape
-        weights = np.zeros((d, lags, d))
-        joints = np.arange(d)
-        weights[joints, :, joints] = self.weights_.T
-        return weights.reshape(d, lags * d), np.zeros(d)
+    # the forecast methods and _linear_form come from PerJointLinear

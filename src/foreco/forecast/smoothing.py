@@ -38,6 +38,7 @@ import numpy as np
 
 from foreco.errors import ConfigError, DataError
 from foreco.forecast.base import Forecaster
+from foreco.forecast.perjoint import PerJointLinear
 
 #: (alpha, beta, phi) of a joint that is constant in the training data: statsmodels' upper
 #: bounds, what it estimates on smooth noise-free motion
@@ -97,7 +98,7 @@ def holt_weights(lags: int, alpha: float, beta: float, phi: float) -> np.ndarray
     return level + phi * trend
 
 
-class ExponentialSmoothing(Forecaster):
+class ExponentialSmoothing(PerJointLinear, Forecaster):
     """Per-joint additive damped-trend Holt smoothing over the last R commands.
 
     See the module docstring for the recursion, the initial state and the fit.
@@ -169,17 +170,4 @@ class ExponentialSmoothing(Forecaster):
         self.weights_ = np.stack([holt_weights(int(self.lags), a, b, p)
                                   for a, b, p in zip(self.alpha_, self.beta_, self.phi_)], axis=1)
 
-    # -- forecast ---------------------------------------------------------------------------
-    def _predict_next(self, window: np.ndarray) -> np.ndarray:
-        return np.einsum("rd,rd->d", self.weights_, window)
-
-    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
-        return np.einsum("nrd,rd->nd", windows, self.weights_)
-
-    def _linear_form(self) -> tuple[np.ndarray, np.ndarray]:
-        """Block-diagonal weights of shape (d, R*d) on the flattened window, zero intercept."""
-        lags, d = self.weights_.shape
-        weights = np.zeros((d, lags, d))
-        joints = np.arange(d)
-        weights[joints, :, joints] = self.weights_.T
-        return weights.reshape(d, lags * d), np.zeros(d)
+    # the forecast methods and _linear_form come from PerJointLinear
