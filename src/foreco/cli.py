@@ -61,6 +61,28 @@ def _data_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _data_import_bag(args: argparse.Namespace) -> int:
+    from foreco.data import load_rosbag, save_trajectory
+
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
+    segments = load_rosbag(args.bag, args.topic, joints, period_s=args.period_s,
+                           max_gap_periods=args.max_gap_periods)
+    output = Path(args.output)
+    if args.all_segments:       # out.parquet -> out-000.parquet, out-001.parquet, ...
+        chosen = [(seg, output.with_name(f"{output.stem}-{k:03d}{output.suffix}"))
+                  for k, seg in enumerate(segments)]
+    else:
+        chosen = [(max(segments, key=len), output)]
+    for traj, target in chosen:
+        path = save_trajectory(traj, target)
+        print(f"wrote {len(traj)} commands ({traj.duration_s:.2f} s at {traj.period_s:g} s, "
+              f"joints {','.join(traj.joint_names)}; segment {traj.metadata['segment'] + 1} of "
+              f"{len(segments)}) to {path}")
+    if len(chosen) < len(segments):
+        print(f"{len(segments) - 1} shorter segment(s) not written; --all-segments writes all")
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     from foreco.experiments.accuracy import build_model
 
@@ -263,6 +285,22 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("-o", "--output", required=True, help=".npz, .csv or .parquet")
     gen.set_defaults(func=_data_generate)
+    bag = data.add_parser("import-bag", help="convert a JointState/JointTrajectory topic of a "
+                                             "ROS 1 or ROS 2 bag to a trajectory file")
+    bag.add_argument("bag", help="ROS 1 .bag, ROS 2 bag folder, or .db3/.mcap file")
+    bag.add_argument("--topic", required=True, help="topic to read, e.g. /joint_states")
+    bag.add_argument("--joints", help="comma list of joints to keep, in order (default: all, "
+                                      "in the first message's order)")
+    bag.add_argument("--period-s", type=float, help="resample to this period (default: the "
+                                                    "bag's median interval)")
+    bag.add_argument("--max-gap-periods", type=float, default=5.0,
+                     help="split where samples are more than this many bag periods "
+                          "apart (5)")
+    bag.add_argument("--all-segments", action="store_true",
+                     help="write every segment as OUT-000.EXT, OUT-001.EXT, ... (default: "
+                          "the longest to OUT)")
+    bag.add_argument("-o", "--output", required=True, help=".parquet, .npz or .csv")
+    bag.set_defaults(func=_data_import_bag)
 
     train = sub.add_parser("train", help="fit a forecaster and save it to .npz")
     train.add_argument("data", help="trajectory file or synthetic:PROFILE[:N[:SEED]]")

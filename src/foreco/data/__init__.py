@@ -18,11 +18,13 @@ from foreco.data.loaders import (
     save_trajectory,
 )
 from foreco.data.quality import QualityReport, check_quality
+from foreco.data.rosbag import load_rosbag
 
 __all__ = [
     "Trajectory", "as_trajectory_array",
     "NIRYO_ONE_LIMITS", "OPERATOR_PROFILES", "PROFILES", "OperatorProfile", "synthetic_operator",
     "resample",
-    "load_array", "load_csv", "load_niryo_log", "load_parquet", "load_trajectory", "save_trajectory",
+    "load_array", "load_csv", "load_niryo_log", "load_parquet", "load_rosbag", "load_trajectory",
+    "save_trajectory",
     "QualityReport", "check_quality",
 ]
