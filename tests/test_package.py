@@ -8,12 +8,13 @@ import sys
 import pytest
 
 HEAVY = ("matplotlib", "torch", "statsmodels", "pandas", "pyarrow", "dask", "zenoh", "numba",
-         "tqdm")
+         "tqdm", "rospy", "rosbags")
 
 
 def test_import_foreco_loads_no_heavy_dependency():
     code = ("import sys, foreco, foreco.data, foreco.forecast, foreco.recovery, foreco.channel, "
-            "foreco.robot; print(','.join(m for m in %r if m in sys.modules))" % (HEAVY,))
+            "foreco.robot, foreco.runtime.agent, foreco.runtime.transport, foreco.runtime.live; "
+            "print(','.join(m for m in %r if m in sys.modules))" % (HEAVY,))
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True).stdout.strip()
     assert loaded == ""

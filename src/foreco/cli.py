@@ -156,6 +156,41 @@ def _on_signals(stop) -> None:
         signal.signal(sig, lambda *_: stop())
 
 
+def _transport_config(args: argparse.Namespace, base=None):
+    """--transport and the --zenoh-*/--ros-* flags -> TransportConfig (over ``base``)."""
+    import dataclasses
+
+    from foreco.runtime.transport import TransportConfig
+
+    values = {} if base is None else dataclasses.asdict(base)
+    flags = {"kind": args.transport, "zenoh_mode": args.zenoh_mode,
+             "zenoh_listen": tuple(args.zenoh_listen) if args.zenoh_listen else None,
+             "zenoh_connect": tuple(args.zenoh_connect) if args.zenoh_connect else None,
+             "ros_input_type": args.ros_input_type,
+             "ros_joint_names": tuple(j.strip() for j in args.ros_joints.split(",") if j.strip())
+             if args.ros_joints else None}
+    values.update({k: v for k, v in flags.items() if v is not None})
+    return TransportConfig(**values)
+
+
+def _address(given: str | None, kind: str, role: str, udp_default: str | None) -> str:
+    """The address flag, or the transport's default for ``role``."""
+    from foreco.runtime.transport import default_address
+
+    if given:
+        return given
+    if kind == "udp":
+        if udp_default is None:
+            raise ValueError(f"'--{'target' if role == 'commands' else 'robot'}' HOST:PORT is "
+                             f"required with transport 'udp'")
+        return udp_default
+    return default_address(kind, role)
+
+
+def _at(address) -> str:
+    return "%s:%d" % address if isinstance(address, tuple) else str(address)
+
+
 def _controller(args: argparse.Namespace) -> int:
     from foreco.runtime.controller import Controller, load_commands
     from foreco.runtime.protocol import load_key
@@ -170,14 +205,16 @@ def _controller(args: argparse.Namespace) -> int:
         forecaster = load_forecaster(args.model_file)
     n = None if args.duration is None else int(round(args.duration / args.period_s))
     commands = load_commands(args.source, args.start, n, args.period_s)
-    controller = Controller(commands, args.target, args.period_s, key=key,
-                            forecaster=forecaster, forecast_steps=args.forecast_steps)
+    transport = _transport_config(args)
+    target = _address(args.target, transport.kind, "commands", None)
+    controller = Controller(commands, target, args.period_s, key=key, forecaster=forecaster,
+                            forecast_steps=args.forecast_steps, transport=transport)
     import threading
 
     stop = threading.Event()
     _on_signals(stop.set)
     stats = controller.run(stop=stop)
-    print(f"controller: sent {stats.sent} commands to {args.target}")
+    print(f"controller: sent {stats.sent} commands to {target} over {transport.kind}")
     return 0
 
 
@@ -190,9 +227,14 @@ def _link(args: argparse.Namespace) -> int:
                         p_good_to_bad=args.p_good_to_bad, p_bad_to_good=args.p_bad_to_good,
                         stations=args.stations, p_if=args.p_if, t_if_s=args.t_if_ms / 1e3,
                         queue_size=args.queue_size, trace_file=args.trace)
-    link = Link(config, target=args.target, listen=args.listen)
+    transport = _transport_config(args)
+    if transport.kind != "udp" and not (args.listen and args.target):
+        raise ValueError(f"'--listen' and '--target' are both required with transport "
+                         f"{transport.kind!r} (the link relays between two addresses)")
+    link = Link(config, target=_address(args.target, transport.kind, "commands", None),
+                listen=args.listen or "127.0.0.1:0", transport=transport)
     _on_signals(link.stop)
-    print(f"link: {args.mode} {link.address[0]}:{link.address[1]} -> {args.target}", flush=True)
+    print(f"link: {args.mode} {_at(link.address)} -> {link.target}", flush=True)
     counts = link.run()
     print(f"link: {counts}")
     return 0
@@ -210,15 +252,20 @@ def _agent(args: argparse.Namespace) -> int:
             policy = json.loads(args.policy)
         except json.JSONDecodeError as exc:
             raise ValueError(f"'--policy' must be a JSON table, got {args.policy!r}: {exc}") from None
+    base = load_agent_config(args.config)
+    transport = _transport_config(args, base.transport)
     config = load_agent_config(
-        args.config, listen=args.listen, robot=args.robot, period_s=args.period_s,
+        args.config, transport=transport if transport != base.transport else None,
+        listen=args.listen, robot=args.robot, status=args.status, telemetry=args.telemetry,
+        period_s=args.period_s,
         deadline_s=args.deadline_s, model_file=args.model_file, key_file=args.key_file,
         robot_key_file=args.robot_key_file, policy=policy, log_file=args.log_file,
         summary_file=args.summary_file, idle_timeout_s=args.idle_timeout,
         exit_on_idle=True if args.exit_on_idle else None)
     agent = Agent(config)
     _on_signals(agent.stop)
-    print(f"agent: listening on {agent.address[0]}:{agent.address[1]}", flush=True)
+    print(f"agent: {config.transport.kind}, robot {config.robot or '-'}, listening on "
+          f"{agent.endpoint}", flush=True)
     summary = agent.run(duration_s=args.duration)
     print(f"agent: {summary['ticks']} ticks, {summary['on_time']} on time, "
           f"{summary['forecast']} forecast, {summary['hold']} hold, {summary['stopped']} stopped; "
@@ -231,9 +278,11 @@ def _robot(args: argparse.Namespace) -> int:
     from foreco.runtime.robot import RobotEmulator, save_joint_states
 
     key = load_key(args.key_file) if args.key_file else None
-    robot = RobotEmulator(args.listen, key=key, idle_timeout_s=args.idle_timeout)
+    transport = _transport_config(args)
+    listen = _address(args.listen, transport.kind, "executed", "127.0.0.1:0")
+    robot = RobotEmulator(listen, key=key, idle_timeout_s=args.idle_timeout, transport=transport)
     _on_signals(robot.stop)
-    print(f"robot: listening on {robot.address[0]}:{robot.address[1]}", flush=True)
+    print(f"robot: {transport.kind}, listening on {_at(robot.address)}", flush=True)
     record = robot.run(duration_s=args.duration)
     if args.output:
         save_joint_states(record, args.output)
@@ -250,9 +299,26 @@ def _live(args: argparse.Namespace) -> int:
                         scenarios=tuple(s for s in args.scenarios.split(",") if s),
                         source=args.source, start=args.start, model_file=args.model_file,
                         policy=json.loads(args.policy) if args.policy else None,
-                        output_dir=args.output_dir, figure=not args.no_figure)
+                        output_dir=args.output_dir, figure=not args.no_figure,
+                        transport=args.transport)
     run_live(config)
     return 0
+
+
+def _add_transport_args(parser: argparse.ArgumentParser, default: str | None = "udp") -> None:
+    group = parser.add_argument_group("transport")
+    group.add_argument("--transport", default=default, choices=("udp", "zenoh", "ros1"),
+                       help="udp (default), zenoh (the zenoh extra) or ros1 (rospy)")
+    group.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
+                       help="zenoh: accept peers here, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
+                       help="zenoh: dial this peer or router (repeatable)")
+    group.add_argument("--zenoh-mode", choices=("peer", "client"),
+                       help="zenoh: peer (default, no router) or client (via --zenoh-connect)")
+    group.add_argument("--ros-joints", help="ros1: joint names, comma separated (default "
+                                            "joint_1..joint_6, the Niryo One's)")
+    group.add_argument("--ros-input-type", choices=("JointState", "JointTrajectory"),
+                       help="ros1: message type of the operator's commands (JointState)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -348,8 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_report.add_argument("results_dir", type=Path)
     sweep_report.set_defaults(func=_sweep)
 
-    ctl = sub.add_parser("controller", help="replay a trajectory as UDP joint commands")
-    ctl.add_argument("--target", required=True, help="HOST:PORT of the link or agent")
+    ctl = sub.add_parser("controller", help="replay a trajectory as joint commands (UDP, Zenoh "
+                                            "or ROS 1 JointState)")
+    ctl.add_argument("--target", help="the link's or agent's HOST:PORT (udp), key expression "
+                                      "(zenoh) or topic (ros1)")
     ctl.add_argument("--source", default="inexperienced",
                      help="inexperienced | experienced | synthetic:PROFILE:N:SEED | file")
     ctl.add_argument("--start", type=int, default=0, help="first command to replay")
@@ -358,11 +426,12 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument("--key-file", help="HMAC key file (authenticate every command)")
     ctl.add_argument("--model-file", help="forecaster for piggybacked forecasts")
     ctl.add_argument("--forecast-steps", type=int, default=0, help="piggybacked steps k")
+    _add_transport_args(ctl)
     ctl.set_defaults(func=_controller)
 
-    lnk = sub.add_parser("link", help="UDP proxy impairing commands with a seeded channel")
-    lnk.add_argument("--listen", default="127.0.0.1:0")
-    lnk.add_argument("--target", required=True, help="HOST:PORT of the agent")
+    lnk = sub.add_parser("link", help="proxy impairing commands with a seeded channel")
+    lnk.add_argument("--listen", help="where the controller sends (default 127.0.0.1:0 on udp)")
+    lnk.add_argument("--target", help="the agent's address")
     lnk.add_argument("--mode", default="perfect", help="perfect | bursts | gilbert | wifi | trace")
     lnk.add_argument("--seed", type=int, default=0)
     lnk.add_argument("--n-commands", type=int, default=1500, help="commands the model covers")
@@ -377,12 +446,18 @@ def build_parser() -> argparse.ArgumentParser:
     lnk.add_argument("--t-if-ms", type=float, default=10.0, help="wifi: interferer window [ms]")
     lnk.add_argument("--queue-size", type=int, default=10, help="wifi: AP queue Q")
     lnk.add_argument("--trace", help="trace: recorded delay trace CSV")
+    _add_transport_args(lnk)
     lnk.set_defaults(func=_link)
 
     agt = sub.add_parser("agent", help="the FoReCo agent between the network and the robot")
     agt.add_argument("--config", type=Path, help="TOML file with an [agent] table")
-    agt.add_argument("--listen", help="HOST:PORT to bind (default 127.0.0.1:0)")
-    agt.add_argument("--robot", help="HOST:PORT of the robot driver")
+    agt.add_argument("--listen", help="commands in: HOST:PORT to bind (udp, default "
+                                      "127.0.0.1:0), key expression (zenoh, default "
+                                      "foreco/robot0/cmd) or topic (ros1, default /foreco/cmd)")
+    agt.add_argument("--robot", help="executed commands out: HOST:PORT, key expression or topic "
+                                     "(e.g. /niryo_one_follow_joint_trajectory_controller/command)")
+    agt.add_argument("--status", help="publish each tick's status here")
+    agt.add_argument("--telemetry", help="publish a JSON telemetry line here every second")
     agt.add_argument("--period-s", type=float)
     agt.add_argument("--deadline-s", type=float, help="default: one period")
     agt.add_argument("--model-file", help="forecaster (default: Hold, the stock robot)")
@@ -394,14 +469,18 @@ def build_parser() -> argparse.ArgumentParser:
     agt.add_argument("--idle-timeout", type=float, help="end the session after this silence [s]")
     agt.add_argument("--exit-on-idle", action="store_true", help="exit when the session ends")
     agt.add_argument("--duration", type=float, help="exit after this many seconds")
+    _add_transport_args(agt, default=None)
     agt.set_defaults(func=_agent)
 
     rbt = sub.add_parser("robot", help="emulated Niryo One: servo model, joint states recorded")
-    rbt.add_argument("--listen", default="127.0.0.1:0")
+    rbt.add_argument("--listen", help="executed commands in (default: 127.0.0.1:0 on udp, "
+                                      "foreco/robot0/exec on zenoh, the Niryo One's trajectory "
+                                      "command topic on ros1)")
     rbt.add_argument("--key-file", help="key the agent tags its datagrams with")
     rbt.add_argument("--idle-timeout", type=float, default=2.0)
     rbt.add_argument("--duration", type=float)
     rbt.add_argument("-o", "--output", help="joint states file (.npz or .csv)")
+    _add_transport_args(rbt)
     rbt.set_defaults(func=_robot)
 
     live = sub.add_parser("live", help="controller, link, agent and robot on 127.0.0.1, "
@@ -416,6 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--policy", help="FoReCo policy switches as JSON")
     live.add_argument("--output-dir", default="results/live")
     live.add_argument("--no-figure", action="store_true")
+    live.add_argument("--transport", default="udp", choices=("udp", "zenoh", "ros1"),
+                      help="what the four components talk over (ros1: needs ROS_MASTER_URI)")
     live.set_defaults(func=_live)
     return parser
 

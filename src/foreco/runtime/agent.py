@@ -1,13 +1,15 @@
 """The FoReCo agent: between the network and the robot driver, one tick per period.
 
-The agent receives commands on a UDP socket, validates each with the
+The agent receives commands on an inbox of its transport (UDP socket, Zenoh subscriber or ROS 1
+topic: :mod:`foreco.runtime.transport`), validates each with the
 :class:`~foreco.runtime.protocol.Decoder` (authentication, limits, replay window), offers the
 valid ones to a :class:`~foreco.recovery.RecoveryCore` with their arrival time on the core's
 clock, and once per period, at slot time + deadline, ticks the core and sends the executed
-command to the robot (UDP, and/or a Python callback). Forged, tampered, replayed or malformed
+command to the robot (an outbox of the same transport, and/or a Python callback), the tick's
+status to the status address and, every ``telemetry_interval_s``, a JSON telemetry line. Forged, tampered, replayed or malformed
 datagrams never reach the core: they are counted by reason and dropped.
 
-One thread runs everything: it waits on the socket until the next slot time, draining
+One thread runs everything: it waits on the inbox until the next slot time, draining
 datagrams (a bounded batch at a time, so a flood cannot delay a tick by more than one batch),
 and ticks every slot whose time has come, in order, logging each one. A tick that runs more
 than one period after its slot time is a *deadline miss caused by the agent itself*
@@ -24,7 +26,8 @@ faded, held and reported STOPPED (``fade.stop_after`` periods) before that.
 
 from __future__ import annotations
 
-import select
+import collections
+import json
 import threading
 import time
 from typing import Callable
@@ -34,9 +37,9 @@ import numpy as np
 from foreco.runtime.agent_config import AgentConfig, AgentSetup, prepare_agent
 from foreco.runtime.clock import (Schedule, lateness_percentiles_us, monotonic_ns,
                                   wall_minus_monotonic_ns)
-from foreco.runtime.net import bind_udp, parse_endpoint, udp_sender
 from foreco.runtime.protocol import Command, encode
 from foreco.runtime.telemetry import TickLog, write_json_atomic
+from foreco.runtime.transport import as_transport, bound_address
 
 __all__ = ["Agent"]
 
@@ -53,31 +56,43 @@ class Agent:
     config : AgentConfig or AgentSetup
         Settings, or what :func:`~foreco.runtime.agent_config.prepare_agent` already loaded.
     sink : callable, optional
-        ``sink(slot, q_exec, status)`` called on every tick (embedding without UDP).
+        ``sink(slot, q_exec, status)`` called on every tick (embedding without a robot).
+    transport : Transport, optional
+        An open transport to use (and leave open); default: open ``config.transport``.
 
     Attributes
     ----------
-    address : (str, int)
-        The bound address.
+    address : (str, int) or str
+        The bound ``(host, port)`` on UDP, the key expression or topic otherwise.
+    endpoint : str
+        ``address`` as text.
     """
 
     def __init__(self, config: AgentConfig | AgentSetup,
-                 sink: Callable[[int, np.ndarray, object], None] | None = None) -> None:
+                 sink: Callable[[int, np.ndarray, object], None] | None = None,
+                 transport=None) -> None:
+        from foreco.recovery import RecoveryCore
+
+        # imported now, not at the first command: an import holds the GIL for tens of ms
+        self._core_class = RecoveryCore
         setup = config if isinstance(config, AgentSetup) else prepare_agent(config)
         self.setup = setup
         self.config = cfg = setup.config
         self.decoder = setup.decoder
         self.sink = sink
-        self._robot = None if not cfg.robot else parse_endpoint(cfg.robot, "robot")
         self._period_ns = int(round(cfg.period_s * 1e9))
         deadline = cfg.period_s if cfg.deadline_s is None else cfg.deadline_s
         self._deadline_s = deadline
         self._deadline_ns = int(round(deadline * 1e9))
         self._offset_ns = wall_minus_monotonic_ns()
-        self.sock = bind_udp(cfg.listen, name="agent.listen")  # last: config errors come first
-        self.sock.setblocking(False)
-        self.address = self.sock.getsockname()
-        self._out = udp_sender()
+        # last: config errors come first
+        self.transport, self._owns_transport = as_transport(
+            cfg.transport if transport is None else transport)
+        try:
+            self._open_boxes(cfg)
+        except BaseException:
+            self._close_boxes()
+            raise
         self._stop = threading.Event()
         self.log = TickLog(cfg.log_file, cfg.joint_count, cfg.flush_interval_s)
         self.received = 0
@@ -95,6 +110,34 @@ class Agent:
         self._gripper = 0.0
         self._accepted: set[int] = set()
         self._slot_base = 0  # agent slot number of the session's slot 0
+        self.arrival_delay_ns: collections.deque = collections.deque(maxlen=10_000)
+        self.text_send_errors = 0
+        self._next_telemetry_ns = 0
+
+    def _open_boxes(self, cfg) -> None:
+        transport, period = self.transport, cfg.period_s
+        self._out = self._status = self._telemetry = None
+        self.inbox = transport.inbox(cfg.listen_address, "commands", period, "agent.listen")
+        self.address = bound_address(self.inbox)
+        self.endpoint = self.inbox.address
+        if cfg.robot:
+            self._out = transport.outbox(cfg.robot, "executed", period, "agent.robot")
+        if cfg.status:
+            self._status = transport.outbox(cfg.status, "text", period, "agent.status")
+        if cfg.telemetry:
+            self._telemetry = transport.outbox(cfg.telemetry, "text", period, "agent.telemetry")
+
+    def _close_boxes(self) -> None:
+        for name in ("inbox", "_out", "_status", "_telemetry"):
+            box = getattr(self, name, None)
+            if box is not None:
+                box.close()
+        if self._owns_transport:
+            self.transport.close()
+
+    def wait_ready(self, timeout_s: float = 5.0) -> bool:
+        """Wait until the robot's subscriber is connected (pub/sub transports)."""
+        return self._out is None or self._out.wait_ready(timeout_s)
 
     # ------------------------------------------------------------------ control
     def stop(self) -> None:
@@ -111,15 +154,15 @@ class Agent:
             if self._core is not None:
                 self._end_session("stopped")
             self.log.close()
-            self.sock.close()
             summary = self.summary()
+            self._close_boxes()
             if self.config.summary_file:
                 write_json_atomic(self.config.summary_file, summary)
         return summary
 
     # ------------------------------------------------------------------ loop
     def _loop(self, end_ns: int | None) -> None:
-        sock, idle_ns = self.sock, int(self.config.idle_timeout_s * 1e9)
+        inbox, idle_ns = self.inbox, int(self.config.idle_timeout_s * 1e9)
         while not self._stop.is_set():
             now = monotonic_ns()
             if end_ns is not None and now >= end_ns:
@@ -138,24 +181,18 @@ class Agent:
             else:
                 timeout = 0.1
             self.log.maybe_flush(now)
-            readable, _, _ = select.select([sock], [], [], timeout)
-            if readable:
-                self._drain(sock)
+            if self._telemetry is not None and now >= self._next_telemetry_ns:
+                self._send_telemetry(now)
+            if inbox.wait(timeout):
+                self._drain(inbox)
 
-    def _drain(self, sock) -> None:
+    def _drain(self, inbox) -> None:
         decode = self.decoder.decode
-        for _ in range(_BATCH):
-            try:
-                data = sock.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return
-            now = monotonic_ns()
+        for data, received_ns in inbox.drain(_BATCH):
             self.received += 1
             command = decode(data)
             if command is not None:
-                self._accept(command, now)
+                self._accept(command, received_ns)
 
     def _accept(self, command: Command, now_ns: int) -> None:
         restarts = self.decoder.guard.restarts
@@ -164,6 +201,7 @@ class Agent:
         if self._core is None:
             self._open_session(command)
         self._last_valid_ns = now_ns
+        self.arrival_delay_ns.append(now_ns + self._offset_ns - command.sent_ns)
         self._gripper = command.gripper
         slot = command.seq - self._seq0
         if slot < 0:
@@ -174,10 +212,8 @@ class Agent:
             self._accepted.add(slot)
 
     def _open_session(self, command: Command) -> None:
-        from foreco.recovery import RecoveryCore
-
         setup = self.setup
-        self._core = RecoveryCore(setup.forecaster, self.config.period_s, self._deadline_s,
+        self._core = self._core_class(setup.forecaster, self.config.period_s, self._deadline_s,
                                   initial=np.array(command.joints), policy=setup.policy)
         self._seq0 = command.seq
         epoch_wall = command.sent_ns - self.config.clock_offset_ns  # send time of this command
@@ -188,7 +224,7 @@ class Agent:
         self._accepted.clear()
         self.sessions += 1
         self.events.append({"event": "session", "slot": self.ticks, "seq": int(command.seq),
-                            "wall_ns": time.time_ns()})
+                            "wall_ns": time.time_ns(), "due0_ns": self._schedule.time_ns(0)})
 
     def _end_session(self, reason: str) -> None:
         counters = self._core.counters
@@ -212,20 +248,37 @@ class Agent:
             self.agent_deadline_misses += 1
         name = status.name
         self.status_counts[name] = self.status_counts.get(name, 0) + 1
-        if self._robot is not None:
+        if self._out is not None:
             try:
-                self._out.sendto(encode(Command(seq=self.ticks, sent_ns=time.time_ns(), joints=q,
-                                                gripper=self._gripper),
-                                        key=self.setup.robot_key), self._robot)
+                self._out.send(encode(Command(seq=self.ticks, sent_ns=time.time_ns(), joints=q,
+                                              gripper=self._gripper), key=self.setup.robot_key))
                 self.robot_sent += 1
             except OSError:
                 pass
+        if self._status is not None:
+            self._send_text(self._status, name)
         if self.sink is not None:
             self.sink(self.ticks, q, status)
         self.log.write(self.ticks, self._seq0 + slot, name, received, lateness, q)
         self.ticks += 1
 
     # ------------------------------------------------------------------ telemetry
+    def _send_text(self, box, text: str) -> None:
+        try:
+            box.send_text(text)
+        except OSError:
+            self.text_send_errors += 1
+
+    def _send_telemetry(self, now_ns: int) -> None:
+        """A short JSON line: counts only, so that building it never delays a tick."""
+        self._next_telemetry_ns = now_ns + int(self.config.telemetry_interval_s * 1e9)
+        counts = {name.lower(): n for name, n in self.status_counts.items()}
+        line = {"wall_ns": time.time_ns(), "ticks": self.ticks, "sessions": self.sessions,
+                "received": self.received, "accepted": self.decoder.accepted,
+                "rejected": self.decoder.rejected, "robot_sent": self.robot_sent,
+                "agent_deadline_misses": self.agent_deadline_misses, **counts}
+        self._send_text(self._telemetry, json.dumps(line))
+
     def summary(self) -> dict:
         """Telemetry: counts (every tick has exactly one status), rejections, jitter."""
         from foreco import __version__
@@ -242,6 +295,8 @@ class Agent:
         return {
             "foreco_version": __version__,
             "config": self.config.to_dict(),
+            "transport": self.transport.kind,
+            "endpoint": self.endpoint,
             "policy": self.setup.policy.label(),
             "forecaster": repr(self.setup.forecaster),
             "authenticated": self.setup.key is not None,
@@ -259,6 +314,9 @@ class Agent:
             "robot_sent": self.robot_sent,
             "agent_deadline_misses": self.agent_deadline_misses,
             "tick_lateness": lateness_percentiles_us(self.lateness_ns),
+            "arrival_delay": lateness_percentiles_us(list(self.arrival_delay_ns)),
+            "transport_drops": {k: v for k, v in self.inbox.counters.items() if v},
+            "text_send_errors": self.text_send_errors,
             "sessions": self.sessions,
             "events": self.events,
             "log_rows": self.log.rows,

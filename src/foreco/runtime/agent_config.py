@@ -8,8 +8,10 @@ number of joints.
 TOML (``foreco agent --config agent.toml``; CLI flags override)::
 
     [agent]
+    transport = "udp"              # udp | zenoh | ros1 (or a [agent.transport] table)
     listen = "127.0.0.1:9001"      # where commands arrive (from the link or the controller)
     robot = "127.0.0.1:9002"       # where executed commands go (omit: nowhere)
+    status = "127.0.0.1:9003"      # one status line per tick (omit: none)
     period_s = 0.02
     model_file = "var5.npz"        # omit: Hold (the stock robot)
     key_file = "agent.key"         # omit: no authentication
@@ -19,6 +21,20 @@ TOML (``foreco agent --config agent.toml``; CLI flags override)::
 
     [agent.policy]                 # foreco.recovery.policy_from_mapping
     fade = {after = 10}
+
+On ROS 1 (see :mod:`foreco.runtime.ros1`)::
+
+    [agent]
+    listen = "/teleop/joint_command"
+    robot = "/niryo_one_follow_joint_trajectory_controller/command"
+    status = "/foreco/status"
+    telemetry = "/foreco/telemetry"
+    model_file = "var5.npz"
+
+    [agent.transport]              # foreco.runtime.transport.TransportConfig
+    kind = "ros1"
+    ros_input_type = "JointState"
+    ros_joint_names = ["joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6"]
 """
 
 from __future__ import annotations
@@ -30,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from foreco.errors import ConfigError, ForecoError
+from foreco.runtime.transport import TransportConfig, default_address
 
 __all__ = ["AgentConfig", "AgentSetup", "load_agent_config", "prepare_agent"]
 
@@ -40,10 +57,18 @@ class AgentConfig:
 
     Parameters
     ----------
-    listen : str
-        ``HOST:PORT`` the agent binds (port 0: a free one).
+    transport : TransportConfig or str
+        How commands arrive and leave: ``udp`` (default), ``zenoh`` or ``ros1``, or a full
+        :class:`~foreco.runtime.transport.TransportConfig` (a TOML table).
+    listen : str, optional
+        Where commands arrive: ``HOST:PORT`` to bind on UDP (port 0: a free one), a key
+        expression on Zenoh, a topic on ROS 1 (default: 127.0.0.1:0, foreco/robot0/cmd,
+        /foreco/cmd).
     robot : str, optional
-        ``HOST:PORT`` of the robot driver; executed commands go there, one per tick.
+        Where executed commands go, one per tick: ``HOST:PORT``, key expression or topic.
+    status, telemetry : str, optional
+        Where each tick's status name, and a JSON telemetry line every
+        ``telemetry_interval_s``, are published (omit: not published).
     joint_count : int
         d of every command.
     period_s : float
@@ -74,10 +99,15 @@ class AgentConfig:
     clock_offset_ns : int
         Known offset controller wall clock minus agent wall clock (see
         :mod:`foreco.runtime.clock`).
+    telemetry_interval_s : float
+        Period of the telemetry line.
     """
 
-    listen: str = "127.0.0.1:0"
+    transport: Any = "udp"
+    listen: str | None = None
     robot: str | None = None
+    status: str | None = None
+    telemetry: str | None = None
     joint_count: int = 6
     period_s: float = 0.02
     deadline_s: float | None = None
@@ -92,9 +122,11 @@ class AgentConfig:
     exit_on_idle: bool = False
     flush_interval_s: float = 0.25
     clock_offset_ns: int = 0
+    telemetry_interval_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("period_s", "idle_timeout_s", "flush_interval_s"):
+        object.__setattr__(self, "transport", _transport_config(self.transport))
+        for name in ("period_s", "idle_timeout_s", "flush_interval_s", "telemetry_interval_s"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not np.isfinite(value) or value <= 0:
@@ -107,10 +139,44 @@ class AgentConfig:
             raise ConfigError(f"'agent.joint_count' must be an int in 1..16, got {self.joint_count!r}")
         if self.policy is not None and not isinstance(self.policy, dict):
             raise ConfigError(f"'agent.policy' must be a table of switches, got {self.policy!r}")
+        kind = self.transport.kind
+        if kind == "ros1":
+            if self.key_file or self.robot_key_file:
+                raise ConfigError("'agent.key_file' / 'agent.robot_key_file' cannot be used with "
+                                  "transport 'ros1': ROS 1 topics carry no authentication "
+                                  "(use udp or zenoh for authenticated commands)")
+            names = self.transport.ros_joint_names
+            if len(names) != self.joint_count:
+                raise ConfigError(f"'agent.transport.ros_joint_names' names {len(names)} joints "
+                                  f"{list(names)}, 'agent.joint_count' is {self.joint_count}")
+
+    @property
+    def listen_address(self) -> str:
+        """``listen``, or the transport's default command address."""
+        if self.listen is not None:
+            return self.listen
+        kind = self.transport.kind
+        return "127.0.0.1:0" if kind == "udp" else default_address(kind, "commands")
 
     def to_dict(self) -> dict:
         """Plain data for the summary."""
         return dataclasses.asdict(self)
+
+
+def _transport_config(value) -> TransportConfig:
+    """``"ros1"`` or a mapping (a TOML table) -> TransportConfig."""
+    from collections.abc import Mapping
+
+    from foreco.config import config_from_mapping
+
+    if isinstance(value, TransportConfig):
+        return value
+    if isinstance(value, str):
+        return TransportConfig(kind=value)
+    if isinstance(value, Mapping):
+        return config_from_mapping(TransportConfig, dict(value), where="agent.transport")
+    raise ConfigError(f"'agent.transport' must be 'udp', 'zenoh', 'ros1' or a table, "
+                      f"got {value!r}")
 
 
 def load_agent_config(path=None, **overrides: Any) -> AgentConfig:

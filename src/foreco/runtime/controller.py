@@ -1,4 +1,5 @@
-"""The remote controller: replays an operator's joint commands over UDP, one per period.
+"""The remote controller: replays an operator's joint commands, one per period, over a transport
+(UDP by default; Zenoh or ROS 1 ``sensor_msgs/JointState``, :mod:`foreco.runtime.transport`).
 
 Command ``i`` is sent at ``t0 + i * period_s`` on the monotonic clock (a drift-free schedule,
 :class:`foreco.runtime.clock.Schedule`), stamped with the wall-clock send time
@@ -17,8 +18,8 @@ import numpy as np
 
 from foreco.errors import ConfigError
 from foreco.runtime.clock import Schedule, lateness_percentiles_us, monotonic_ns
-from foreco.runtime.net import parse_endpoint, udp_sender
 from foreco.runtime.protocol import Command, encode
+from foreco.runtime.transport import as_transport
 
 __all__ = ["Controller", "ControllerStats", "load_commands"]
 
@@ -90,7 +91,7 @@ class Controller:
     ----------
     commands : ndarray of shape (T, d)
     target : str or (host, port)
-        The link's or the agent's address.
+        The link's or the agent's address (``HOST:PORT``, key expression or topic).
     period_s : float
         Omega.
     key : bytes, optional
@@ -99,15 +100,16 @@ class Controller:
         Fitted model for piggybacked forecasts; needs ``forecast_steps`` >= 1.
     forecast_steps : int
         k forecast steps per packet (0: none).
+    transport : Transport, TransportConfig or str, optional
+        Default UDP; a Transport instance is used and left open.
     """
 
     def __init__(self, commands, target, period_s: float = 0.02, key: bytes | None = None,
-                 forecaster=None, forecast_steps: int = 0) -> None:
+                 forecaster=None, forecast_steps: int = 0, transport=None) -> None:
         self.commands = np.ascontiguousarray(commands, dtype=np.float64)
         if self.commands.ndim != 2 or len(self.commands) == 0:
             raise ConfigError(f"'commands' must have shape (T, d) with T >= 1, got "
                               f"{self.commands.shape}")
-        self.target = parse_endpoint(target, "target")
         if not float(period_s) > 0:
             raise ConfigError(f"'period_s' must be > 0, got {period_s!r}")
         self.period_s = float(period_s)
@@ -117,6 +119,26 @@ class Controller:
         self.forecaster = forecaster
         self.forecast_steps = int(forecast_steps)
         self.stats = ControllerStats(lateness_ns=[])
+        self.transport, self._owns_transport = as_transport(transport)
+        if key is not None and self.transport.kind == "ros1":
+            raise ConfigError("a key cannot be used with transport 'ros1': ROS 1 messages "
+                              "carry no authentication tag")
+        try:
+            self.outbox = self.transport.outbox(target, "commands", self.period_s, "target")
+        except BaseException:
+            self.close()
+            raise
+        self.target = self.outbox.address
+
+    def close(self) -> None:
+        """Release the outbox (and the transport, when this controller opened it)."""
+        outbox = getattr(self, "outbox", None)
+        if outbox is not None:
+            outbox.close()
+            self.outbox = None
+        if self._owns_transport:
+            self.transport.close()
+            self._owns_transport = False
 
     def datagram(self, seq: int, sent_ns: int) -> bytes:
         """The datagram of command ``seq`` sent at ``sent_ns``."""
@@ -129,12 +151,17 @@ class Controller:
                               forecast=forecast), key=self.key)
 
     def run(self, t0_ns: int | None = None, stop: threading.Event | None = None,
-            start_delay_s: float = 0.1) -> ControllerStats:
+            start_delay_s: float = 0.1, ready_timeout_s: float = 5.0,
+            close: bool = True) -> ControllerStats:
         """Send every command on schedule; returns the stats (also in ``self.stats``).
 
-        ``t0_ns`` is the monotonic send time of command 0 (default: now + ``start_delay_s``).
+        ``t0_ns`` is the monotonic send time of command 0 (default: ``start_delay_s`` after a
+        subscriber is connected, or ``ready_timeout_s`` passed, on pub/sub transports).
+        ``close`` releases the outbox at the end.
         """
-        sock = udp_sender()
+        outbox = self.outbox
+        if t0_ns is None:
+            outbox.wait_ready(ready_timeout_s)
         schedule = Schedule(monotonic_ns() + int(start_delay_s * 1e9) if t0_ns is None else t0_ns,
                             self.period_s)
         stats = self.stats
@@ -144,10 +171,11 @@ class Controller:
                     break
                 stats.lateness_ns.append(schedule.wait(seq))
                 try:
-                    sock.sendto(self.datagram(seq, time.time_ns()), self.target)
+                    outbox.send(self.datagram(seq, time.time_ns()))
                     stats.sent += 1
                 except OSError:
                     stats.send_errors += 1
         finally:
-            sock.close()
+            if close:
+                self.close()
         return stats

@@ -1,4 +1,7 @@
-"""Link emulator: a UDP proxy that delays or drops each command like a seeded channel model.
+"""Link emulator: a proxy that delays or drops each command like a seeded channel model.
+
+It sits on any transport (:mod:`foreco.runtime.transport`): a UDP proxy, a Zenoh subscriber
+that republishes on another key, or a ROS 1 relay between two topics.
 
 The impairment of a datagram is decided by its sequence number (read from the header), from a
 per-command delay array drawn once from the seed: ``delays[seq]`` seconds, ``inf`` = dropped.
@@ -31,8 +34,8 @@ import numpy as np
 
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns, sleep_until_ns
-from foreco.runtime.net import bind_udp, parse_endpoint, udp_sender
 from foreco.runtime.protocol import HEADER_SIZE, MAGIC
+from foreco.runtime.transport import as_transport, bound_address
 
 __all__ = ["LINK_MODES", "Link", "LinkConfig", "link_delays"]
 
@@ -112,7 +115,7 @@ def burst_count_for(n_commands: int, burst_len: int, wanted: int = 5, min_gap: i
 
 
 class Link:
-    """UDP proxy from ``listen`` to ``target``, impairing by sequence number.
+    """Proxy from ``listen`` to ``target``, impairing by sequence number.
 
     Parameters
     ----------
@@ -120,9 +123,11 @@ class Link:
     target : str or (host, port)
         The agent.
     listen : str or (host, port)
-        Where the controller sends (port 0: a free port, see :attr:`address`).
+        Where the controller sends (UDP port 0: a free port, see :attr:`address`).
     delays_s : ndarray, optional
         Precomputed delays (default :func:`link_delays`).
+    transport : Transport, TransportConfig or str, optional
+        Default UDP; a Transport instance is used and left open.
 
     Attributes
     ----------
@@ -131,22 +136,24 @@ class Link:
         beyond the delay array, forwarded unchanged).
     """
 
-    def __init__(self, config: LinkConfig, target, listen="127.0.0.1:0", delays_s=None) -> None:
+    def __init__(self, config: LinkConfig, target, listen="127.0.0.1:0", delays_s=None,
+                 transport=None) -> None:
         self.config = config
         self.delays_s = link_delays(config) if delays_s is None else np.asarray(delays_s, float)
-        self.target = parse_endpoint(target, "target")
         self._delay_ns = [None if not np.isfinite(d) else int(round(d * 1e9))
                           for d in self.delays_s]
-        self.sock = bind_udp(listen, name="listen")
-        self.sock.settimeout(0.05)
-        self.address = self.sock.getsockname()
+        self.transport, self._owns_transport = as_transport(transport)
+        period = config.period_s
+        self.inbox = self.transport.inbox(listen, "commands", period, "listen")
+        self.outbox = self.transport.outbox(target, "commands", period, "target")
+        self.address = bound_address(self.inbox)
+        self.target = self.outbox.address
         self.counts = dict.fromkeys(("received", "forwarded", "delayed", "dropped",
                                      "passthrough"), 0)
         self._heap: list = []
         self._order = itertools.count()
         self._wake = threading.Condition()
         self._stop = threading.Event()
-        self._out = udp_sender()
 
     def stop(self) -> None:
         """Ask :meth:`run` to return."""
@@ -158,41 +165,46 @@ class Link:
         """Proxy until :meth:`stop`; returns the counts."""
         releaser = threading.Thread(target=self._release, name="link-release", daemon=True)
         releaser.start()
-        sock, counts, n = self.sock, self.counts, len(self._delay_ns)
+        inbox = self.inbox
         try:
             while not self._stop.is_set():
-                try:
-                    data = sock.recv(65536)
-                except (TimeoutError, OSError):
-                    continue
-                now = monotonic_ns()
-                counts["received"] += 1
-                seq = -1
-                if len(data) >= HEADER_SIZE and data[:2] == MAGIC:
-                    seq = _SEQ.unpack_from(data, 8)[0]
-                if not 0 <= seq < n:
-                    counts["passthrough"] += 1
-                    self._send(data)
-                    continue
-                delay = self._delay_ns[seq]
-                if delay is None:
-                    counts["dropped"] += 1
-                elif delay <= 0:
-                    self._send(data)
-                else:
-                    counts["delayed"] += 1
-                    with self._wake:
-                        heapq.heappush(self._heap, (now + delay, next(self._order), data))
-                        self._wake.notify()
+                if inbox.wait(0.05):
+                    for data, received_ns in inbox.drain(256):
+                        self._impair(data, received_ns)
         finally:
             self.stop()
             releaser.join(timeout=1.0)
-            sock.close()
-        return dict(counts)
+            inbox.close()
+            self.outbox.close()
+            if self._owns_transport:
+                self.transport.close()
+        return dict(self.counts)
+
+    def _impair(self, data: bytes, now: int) -> None:
+        counts = self.counts
+        counts["received"] += 1
+        seq = -1
+        if len(data) >= HEADER_SIZE and data[:2] == MAGIC:
+            # the channel model is indexed by command number: ROS numbers from its seq_origin
+            seq = _SEQ.unpack_from(data, 8)[0] - self.inbox.seq_origin
+        if not 0 <= seq < len(self._delay_ns):
+            counts["passthrough"] += 1
+            self._send(data)
+            return
+        delay = self._delay_ns[seq]
+        if delay is None:
+            counts["dropped"] += 1
+        elif delay <= 0:
+            self._send(data)
+        else:
+            counts["delayed"] += 1
+            with self._wake:
+                heapq.heappush(self._heap, (now + delay, next(self._order), data))
+                self._wake.notify()
 
     def _send(self, data: bytes) -> None:
         try:
-            self._out.sendto(data, self.target)
+            self.outbox.send(data)
             self.counts["forwarded"] += 1
         except OSError:
             pass

@@ -1,7 +1,9 @@
 """``foreco live``: controller -> link -> agent -> robot on 127.0.0.1, without and with FoReCo.
 
-Each *run* starts the four processes as threads of one Python process, each bound to a free
-port on 127.0.0.1: the controller replays ``duration_s`` of the inexperienced operator (the
+Each *run* starts the four processes as threads of one Python process, on one transport
+(``transport``: ``udp``, each bound to a free port on 127.0.0.1; ``zenoh``, four peer sessions
+on free TCP ports of 127.0.0.1, each dialling the next; ``ros1``, topics of one ROS node under
+the ROS master of ``ROS_MASTER_URI``, unauthenticated because ROS 1 has no tags): the controller replays ``duration_s`` of the inexperienced operator (the
 paper's test operator), the link impairs it with a seeded channel, the agent recovers it, the
 robot emulator executes it on the servo model and records its joint states. Each *scenario*
 (one channel) is run twice with the same seed, hence the same impaired commands:
@@ -59,10 +61,16 @@ class LiveConfig:
     authenticate: bool = True
     output_dir: str = "results/live"
     figure: bool = True
+    transport: str = "udp"
 
     def __post_init__(self) -> None:
+        from foreco.runtime.transport import TRANSPORTS
+
         if not float(self.duration_s) > 0:
             raise ConfigError(f"'live.duration_s' must be > 0, got {self.duration_s!r}")
+        if self.transport not in TRANSPORTS:
+            raise ConfigError(f"'live.transport' must be one of {list(TRANSPORTS)}, got "
+                              f"{self.transport!r}")
         for name in self.scenarios:
             scenario_link(self, name)  # raises on an unknown scenario
 
@@ -100,8 +108,55 @@ def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
                       f"gilbert or perfect")
 
 
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class _Wiring:
+    """Transports and addresses of the four components of one run on one transport kind."""
+
+    def __init__(self, kind: str) -> None:
+        from foreco.runtime.transport import TransportConfig, open_transport
+
+        self.kind = kind
+        self._owned: list = []
+        tag = secrets.token_hex(4)  # fresh names: nothing of an earlier run can arrive
+        if kind == "udp":
+            self.transports = dict.fromkeys(("controller", "link", "agent", "robot"), None)
+            self.addresses = {"link": "127.0.0.1:0", "agent": "127.0.0.1:0",
+                              "robot": "127.0.0.1:0"}
+            return
+        if kind == "zenoh":
+            ports = {name: _free_tcp_port() for name in ("link", "agent", "robot")}
+            listen = {name: (f"tcp/127.0.0.1:{port}",) for name, port in ports.items()}
+            dials = {"controller": "link", "link": "agent", "agent": "robot"}
+            self.transports = {}
+            for name in ("robot", "agent", "link", "controller"):
+                config = TransportConfig(kind="zenoh", zenoh_listen=listen.get(name, ()),
+                                         zenoh_connect=listen[dials[name]] if name in dials
+                                         else ())
+                self.transports[name] = open_transport(config)
+                self._owned.append(self.transports[name])
+            self.addresses = {"link": f"foreco/live-{tag}/op", "agent": f"foreco/live-{tag}/cmd",
+                              "robot": f"foreco/live-{tag}/exec"}
+            return
+        shared = open_transport(TransportConfig(kind="ros1", ros_node="foreco_live"))
+        self._owned.append(shared)
+        self.transports = dict.fromkeys(("controller", "link", "agent", "robot"), shared)
+        self.addresses = {"link": f"/foreco_live_{tag}/op", "agent": f"/foreco_live_{tag}/cmd",
+                          "robot": f"/foreco_live_{tag}/exec"}
+
+    def close(self) -> None:
+        for transport in self._owned:
+            transport.close()
+
+
 def run_pipeline(commands: np.ndarray, link_config: LinkConfig, setup, servo=None,
-                 key: bytes | None = None) -> dict:
+                 key: bytes | None = None, transport: str = "udp") -> dict:
     """One run: robot, agent and link threads, the controller in this thread.
 
     Parameters
@@ -114,6 +169,8 @@ def run_pipeline(commands: np.ndarray, link_config: LinkConfig, setup, servo=Non
     servo : ServoConfig, optional
     key : bytes, optional
         The controller's key (must match the agent's).
+    transport : str
+        ``udp``, ``zenoh`` or ``ros1`` (the agent's own ``transport`` setting is replaced).
 
     Returns
     -------
@@ -121,21 +178,32 @@ def run_pipeline(commands: np.ndarray, link_config: LinkConfig, setup, servo=Non
         ``agent`` (summary), ``link`` (counts), ``controller`` (stats), ``robot`` (record),
         ``executed`` (ndarray (ticks, d)), ``status`` (list of names).
     """
-    from foreco.runtime.agent import Agent
-    from foreco.runtime.controller import Controller
-    from foreco.runtime.link import Link
-    from foreco.runtime.net import format_endpoint
-    from foreco.runtime.robot import RobotEmulator
-
     from foreco.experiments.metrics import longest_run
     from foreco.runtime.link import link_delays
 
     delays = link_delays(link_config)
     # the agent exits once the controller is done; a burst must not look like the end
     idle = 0.3 + setup.config.period_s * (longest_run(~(delays <= setup.config.period_s)) + 4)
-    robot = RobotEmulator(servo=servo, initial=commands[0], idle_timeout_s=idle + 0.3)
-    cfg = dataclasses.replace(setup.config, listen="127.0.0.1:0",
-                              robot=format_endpoint(robot.address), idle_timeout_s=idle,
+    wiring = _Wiring(transport)
+    try:
+        return _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle)
+    finally:
+        wiring.close()
+
+
+def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -> dict:
+    from foreco.runtime.agent import Agent
+    from foreco.runtime.controller import Controller
+    from foreco.runtime.link import Link
+    from foreco.runtime.robot import RobotEmulator
+    from foreco.runtime.transport import TransportConfig
+
+    tr, where = wiring.transports, wiring.addresses
+    robot = RobotEmulator(where["robot"], servo=servo, initial=commands[0],
+                          idle_timeout_s=idle + 0.3, transport=tr["robot"])
+    robot_at = robot.address if wiring.kind != "udp" else "%s:%d" % robot.address
+    cfg = dataclasses.replace(setup.config, transport=TransportConfig(kind=wiring.kind),
+                              listen=where["agent"], robot=robot_at, idle_timeout_s=idle,
                               exit_on_idle=True)
     executed, status = [], []
 
@@ -143,9 +211,16 @@ def run_pipeline(commands: np.ndarray, link_config: LinkConfig, setup, servo=Non
         executed.append(np.array(q))
         status.append(st.name)
 
-    agent = Agent(dataclasses.replace(setup, config=cfg), sink=sink)
-    link = Link(link_config, target=agent.address, delays_s=delays)
-    controller = Controller(commands, link.address, period_s=cfg.period_s, key=key)
+    agent = Agent(dataclasses.replace(setup, config=cfg), sink=sink, transport=tr["agent"])
+    agent_at = agent.address if wiring.kind != "udp" else "%s:%d" % agent.address
+    link = Link(link_config, target=agent_at, listen=where["link"], delays_s=delays,
+                transport=tr["link"])
+    link_at = link.address if wiring.kind != "udp" else "%s:%d" % link.address
+    controller = Controller(commands, link_at, period_s=cfg.period_s, key=key,
+                            transport=tr["controller"])
+    # pub/sub transports drop what is published before the subscriber is connected
+    agent.wait_ready()
+    link.outbox.wait_ready()
     out: dict = {}
     threads = [threading.Thread(target=lambda: out.__setitem__("robot", robot.run()), daemon=True),
                threading.Thread(target=lambda: out.__setitem__("agent", agent.run()), daemon=True),
@@ -204,7 +279,7 @@ def run_live(config: LiveConfig, log=print) -> dict:
     commands = load_commands(config.source, config.start, config.n_commands, config.period_s)
     servo = ServoConfig(n_joints=commands.shape[1], period_s=config.period_s,
                         initial_position=tuple(commands[0]))
-    key = secrets.token_bytes(32) if config.authenticate else None
+    key = secrets.token_bytes(32) if config.authenticate and config.transport != "ros1" else None
     base = AgentConfig(joint_count=commands.shape[1], period_s=config.period_s)
     hold = prepare_agent(base)
     foreco = prepare_agent(dataclasses.replace(base, policy=config.policy))
@@ -221,9 +296,10 @@ def run_live(config: LiveConfig, log=print) -> dict:
             setup.decoder.guard.reset()
             setup.decoder.reset_counters()
             log(f"live: {name} / {variant}: {config.duration_s:g} s ...")
-            result = run_pipeline(commands, link_config, setup, servo, key)
+            result = run_pipeline(commands, link_config, setup, servo, key, config.transport)
             metrics = run_metrics(commands, result, servo)
-            runs.append({"scenario": name, "variant": variant, "link_config": link_config.to_dict(),
+            runs.append({"scenario": name, "variant": variant, "transport": config.transport,
+                         "link_config": link_config.to_dict(),
                          "policy": setup.policy.label(), "forecaster": repr(setup.forecaster),
                          **metrics, "agent": result["agent"], "link": result["link"],
                          "controller": result["controller"]})

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ideal_states", "run_metrics", "write_live_report"]
+__all__ = ["added_latency_ns", "ideal_states", "run_metrics", "write_live_report"]
 
 
 def ideal_states(commands: np.ndarray, servo) -> np.ndarray:
@@ -22,6 +22,35 @@ def _fk():
     from foreco.robot import load_robot
 
     return load_robot().forward_kinematics
+
+
+def added_latency_ns(agent_summary: dict, arrivals: np.ndarray, period_s: float) -> np.ndarray:
+    """Latency the agent adds, per tick of its first session, in ns.
+
+    Tick ``k`` of a session is due at the session's ``due0_ns + k * period`` (slot send time
+    plus the deadline: the instant the deadline rule decides); its executed command reaches the
+    robot at ``arrivals`` time (robot record, same monotonic clock: the live runs share one
+    process). The difference is what the agent and the robot-side transport hop add on top of
+    the deadline rule: scheduling lateness, the core's tick, encoding, one hop.
+    """
+    sessions = [e for e in agent_summary.get("events", []) if e.get("event") == "session"]
+    if not sessions or len(arrivals) == 0:
+        return np.zeros(0, dtype=np.int64)
+    first = sessions[0]
+    ends = [e for e in agent_summary["events"] if e.get("event") != "session"]
+    n_ticks = ends[0]["session_ticks"] if ends else agent_summary["ticks"]
+    period_ns = int(round(period_s * 1e9))
+    seq = arrivals[:, 0] - first["slot"]
+    keep = (seq >= 0) & (seq < n_ticks)
+    return arrivals[keep, 1] - (first["due0_ns"] + seq[keep] * period_ns)
+
+
+def _percentiles_us(values_ns: np.ndarray) -> dict:
+    if len(values_ns) == 0:
+        return {"n": 0, "p50_us": None, "p99_us": None, "max_us": None}
+    p50, p99 = np.percentile(values_ns, [50, 99]) / 1e3
+    return {"n": int(len(values_ns)), "p50_us": float(p50), "p99_us": float(p99),
+            "max_us": float(np.max(values_ns) / 1e3)}
 
 
 def run_metrics(commands: np.ndarray, result: dict, servo) -> dict:
@@ -53,20 +82,25 @@ def run_metrics(commands: np.ndarray, result: dict, servo) -> dict:
                    - counts["rejoin"], "longest_burst": longest, "late": agent["late"],
                    "agent_deadline_misses": agent["agent_deadline_misses"]},
         "tick_lateness": agent["tick_lateness"],
+        "agent_added_latency": _percentiles_us(added_latency_ns(
+            agent, result["robot"]["arrivals"], servo.period_s)),
+        "arrival_delay": agent.get("arrival_delay"),
     }
 
 
 def _table(runs: list[dict]) -> list[str]:
     rows = ["| scenario | variant | RMSE robot (mm) | RMSE commands (mm) | on time | forecast "
-            "| hold | stopped | missed (late) | longest burst | tick p50 / p99 (us) | agent misses |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+            "| hold | stopped | missed (late) | longest burst | tick p50 / p99 (us) | agent misses "
+            "| added p50 / p99 (us) |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in runs:
-        c, j = r["counts"], r["tick_lateness"]
+        c, j, a = r["counts"], r["tick_lateness"], r["agent_added_latency"]
+        added = "-" if not a["n"] else f"{a['p50_us']:.0f} / {a['p99_us']:.0f}"
         rows.append(f"| {r['scenario']} | {r['variant']} | {r['rmse_robot_mm']:.2f} | "
                     f"{r['rmse_commands_mm']:.2f} | {c['on_time']} | {c['forecast']} | "
                     f"{c['hold']} | {c['stopped']} | {c['missed']} ({c['late']}) | "
                     f"{c['longest_burst']} | {j['p50_us']:.0f} / {j['p99_us']:.0f} | "
-                    f"{c['agent_deadline_misses']} |")
+                    f"{c['agent_deadline_misses']} | {added} |")
     return rows
 
 
@@ -108,6 +142,13 @@ def _figure(config, commands, servo, runs, path: Path) -> str | None:
     return None
 
 
+_TRANSPORT_NAMES = {"udp": "UDP", "zenoh": "Zenoh (peer mode, tcp)", "ros1": "ROS 1 topics"}
+
+
+def _authenticated(config) -> bool:
+    return bool(config.authenticate) and config.transport != "ros1"
+
+
 def write_live_report(config, commands, servo, runs, out_dir: Path, log=print) -> dict:
     """Write ``live.json`` and ``live.md`` (and ``live.png``) atomically; return the data."""
     import dataclasses
@@ -126,12 +167,15 @@ def write_live_report(config, commands, servo, runs, out_dir: Path, log=print) -
     lines = [f"# foreco live ({config.duration_s:g} s per run)", "",
              f"foreco {__version__}, seed {config.seed}, operator `{config.source}` from command "
              f"{config.start}, period {config.period_s * 1e3:g} ms, "
-             f"{'HMAC-authenticated' if config.authenticate else 'unauthenticated'} UDP on "
+             f"{'HMAC-authenticated' if _authenticated(config) else 'unauthenticated'} "
+             f"{_TRANSPORT_NAMES[config.transport]} on "
              f"127.0.0.1. FoReCo: `{runs[1]['forecaster'] if len(runs) > 1 else '-'}`, policy "
              f"`{runs[1]['policy'] if len(runs) > 1 else '-'}`; without FoReCo: Hold. "
              "RMSE robot: the robot's recorded joint states against the controller's commands "
              "run through the same servo over a perfect link (end effector, mm); RMSE commands: "
-             "executed against sent commands.", ""] + _table(runs) + [""]
+             "executed against sent commands. Added: from each tick's due time (slot send time "
+             "+ deadline) to the robot's receipt of the executed command.", ""] \
+        + _table(runs) + [""]
     lines.append(f"![trajectories](live.png)" if not note else f"_{note}_")
     lines += ["", "Full config, per-run telemetry and link counts: `live.json`; joint states: "
               "`joint_states-<scenario>-<variant>.npz`.", ""]

@@ -38,7 +38,7 @@ __all__ = [
     "Command", "DEFAULT_MAX_LATENESS_S", "DEFAULT_WINDOW", "Decoder", "FLAG_FORECAST", "FLAG_TAG",
     "HEADER_SIZE", "MAGIC", "MAX_DATAGRAM_SIZE", "MAX_FORECAST_STEPS", "MAX_JOINTS",
     "MIN_KEY_SIZE", "REJECTION_REASONS", "ReplayGuard", "SAFE_UDP_PAYLOAD", "TAG_SIZE", "VERSION",
-    "datagram_size", "encode", "load_key",
+    "datagram_size", "encode", "load_key", "peek",
 ]
 
 # ---------------------------------------------------------------------------------- constants
@@ -281,6 +281,27 @@ def encode(command: Command, key: bytes | None = None) -> bytes:
 
 # ---------------------------------------------------------------------------------- keys
 _HEX = re.compile(rb"[0-9a-fA-F]+")
+
+
+def peek(datagram: bytes) -> Command:
+    """Read a datagram this process made itself, without checking its tag, limits or replay.
+
+    For translating bridges (the ROS outbox turns each executed datagram into a message): they
+    handle only datagrams built by :func:`encode` in the same process, which the trust checks
+    of :class:`Decoder` would only repeat. Anything not shaped like a datagram raises
+    :class:`~foreco.errors.ProtocolError`.
+    """
+    data = bytes(datagram)
+    if len(data) < HEADER_SIZE:
+        raise ProtocolError(f"a datagram has at least {HEADER_SIZE} bytes, got {len(data)}")
+    magic, version, flags, d, k, _, seq, sent_ns = HEADER.unpack_from(data)
+    count = d + 1 + k * d
+    if magic != MAGIC or version != VERSION or len(data) < HEADER_SIZE + VALUE_SIZE * count:
+        raise ProtocolError(f"not a foreco v{VERSION} datagram ({len(data)} bytes, magic "
+                            f"{magic!r}, version {version})")
+    values = _frombuffer(data, _F64, count, HEADER_SIZE)
+    return _make_command(seq, sent_ns, values[:d], float(values[d]),
+                         values[d + 1:].reshape(k, d) if k else None)
 
 
 def load_key(path: str | os.PathLike[str]) -> bytes:

@@ -7,32 +7,37 @@ it takes the newest command received since the last period (none: it keeps the s
 the Niryo's trajectory controller holds its last point) and advances the
 :class:`~foreco.runtime.servo.ServoModel` by one period. Each period is recorded: time since
 the first period, the sequence number of the command applied (-1 if none was new), the
-joint positions and velocities at the end of the period.
+joint positions and velocities at the end of the period. Each command received is recorded
+too (``arrivals``: its sequence number and receive time on CLOCK_MONOTONIC), which is how the
+live runs measure the latency the agent adds.
+
+The commands arrive on any transport (:mod:`foreco.runtime.transport`): UDP datagrams, Zenoh
+samples, or ROS 1 ``trajectory_msgs/JointTrajectory`` messages on the Niryo One's command topic.
 """
 
 from __future__ import annotations
 
-import select
 import threading
 from pathlib import Path
 
 import numpy as np
 
 from foreco.runtime.clock import Schedule, monotonic_ns
-from foreco.runtime.net import bind_udp
 from foreco.runtime.protocol import Decoder
+from foreco.runtime.transport import as_transport, bound_address
 from foreco.runtime.servo import ServoConfig, ServoModel
 
 __all__ = ["RobotEmulator", "save_joint_states"]
 
 
 class RobotEmulator:
-    """Servo emulator behind a UDP port (or fed in-process with :meth:`command`).
+    """Servo emulator behind an inbox (or fed in-process with :meth:`command`).
 
     Parameters
     ----------
     listen : str or (host, port), optional
-        Where the agent sends executed commands; None: in-process only.
+        Where the agent sends executed commands (``HOST:PORT``, key expression or topic);
+        None: in-process only.
     servo : ServoConfig, optional
     key : bytes, optional
         Key the agent tags its datagrams with (see ``robot_key_file``).
@@ -40,28 +45,33 @@ class RobotEmulator:
         Pose at rest; default: the first command received.
     idle_timeout_s : float
         Stop after this long without a command (once started).
+    transport : Transport, TransportConfig or str, optional
+        Default UDP; a Transport instance is used and left open.
     """
 
     def __init__(self, listen="127.0.0.1:0", servo: ServoConfig | None = None,
-                 key: bytes | None = None, initial=None, idle_timeout_s: float = 2.0) -> None:
+                 key: bytes | None = None, initial=None, idle_timeout_s: float = 2.0,
+                 transport=None) -> None:
         self.servo = ServoModel(servo or ServoConfig())
         self.period_s = self.servo.period_s
         d = self.servo.n_joints
         self.decoder = Decoder(d, key=key)
         self.initial = None if initial is None else np.asarray(initial, dtype=np.float64)
         self.idle_timeout_s = float(idle_timeout_s)
-        self.sock = None
+        self.inbox = None
         self.address = None
+        self.transport, self._owns_transport = None, False
         if listen is not None:
-            self.sock = bind_udp(listen, name="robot.listen")
-            self.sock.setblocking(False)
-            self.address = self.sock.getsockname()
+            self.transport, self._owns_transport = as_transport(transport)
+            self.inbox = self.transport.inbox(listen, "executed", self.period_s, "robot.listen")
+            self.address = bound_address(self.inbox)
         self._lock = threading.Lock()
         self._latest: tuple[int, np.ndarray] | None = None
         self._first_ns: int | None = None
         self._last_ns = 0
         self._stop = threading.Event()
         self.received = 0
+        self.arrivals: list[tuple[int, int]] = []
         self.times: list[float] = []
         self.seqs: list[int] = []
         self.positions: list[np.ndarray] = []
@@ -71,11 +81,12 @@ class RobotEmulator:
         """Ask :meth:`run` to return."""
         self._stop.set()
 
-    def command(self, seq: int, q) -> None:
-        """Hand a command over in-process (what a UDP datagram does)."""
-        now = monotonic_ns()
+    def command(self, seq: int, q, received_ns: int | None = None) -> None:
+        """Hand a command over in-process (what a received datagram does)."""
+        now = monotonic_ns() if received_ns is None else received_ns
         with self._lock:
             self.received += 1
+            self.arrivals.append((int(seq), now))
             self._latest = (int(seq), np.array(q, dtype=np.float64))
             self._last_ns = now
             if self._first_ns is None:
@@ -108,25 +119,22 @@ class RobotEmulator:
             else:
                 timeout = 0.1
             self._wait(timeout)
-        if self.sock is not None:
-            self.sock.close()
+        if self.inbox is not None:
+            self.inbox.close()
+            if self._owns_transport:
+                self.transport.close()
         return self.record()
 
     def _wait(self, timeout: float) -> None:
-        if self.sock is None:
+        if self.inbox is None:
             self._stop.wait(timeout)
             return
-        readable, _, _ = select.select([self.sock], [], [], timeout)
-        if not readable:
+        if not self.inbox.wait(timeout):
             return
-        for _ in range(256):
-            try:
-                data = self.sock.recv(65536)
-            except (BlockingIOError, InterruptedError, OSError):
-                return
+        for data, received_ns in self.inbox.drain(256):
             command = self.decoder.decode(data)
             if command is not None:
-                self.command(command.seq, command.joints)
+                self.command(command.seq, command.joints, received_ns)
 
     def _step(self, k: int) -> None:
         with self._lock:
@@ -139,11 +147,13 @@ class RobotEmulator:
         self.velocities.append(state.velocities)
 
     def record(self) -> dict:
-        """``{"t_s", "seq", "q", "v"}`` arrays of the recorded periods."""
+        """``{"t_s", "seq", "q", "v"}`` arrays of the recorded periods, and ``arrivals``
+        (n, 2): sequence number and monotonic receive time of every command received."""
         d = self.servo.n_joints
         return {"t_s": np.array(self.times), "seq": np.array(self.seqs, dtype=np.int64),
                 "q": np.array(self.positions).reshape(-1, d),
                 "v": np.array(self.velocities).reshape(-1, d),
+                "arrivals": np.array(self.arrivals, dtype=np.int64).reshape(-1, 2),
                 "received": self.received, "rejected": self.decoder.rejected}
 
 

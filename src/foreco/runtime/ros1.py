@@ -1,0 +1,305 @@
+"""ROS 1 transport: the agent between a teleoperation node and the Niryo One's driver.
+
+The paper's prototype ran in ROS 1 beside the Niryo One's stack. With ``--transport ros1``:
+
+* the agent subscribes to the operator's command topic (``/foreco/cmd`` by default):
+  ``sensor_msgs/JointState`` (positions by joint name) or ``trajectory_msgs/JointTrajectory``
+  (its first point), ``ros_input_type``;
+* once per period it publishes the executed command to the robot's command topic
+  (``/niryo_one_follow_joint_trajectory_controller/command`` by default) as a one-point
+  ``trajectory_msgs/JointTrajectory`` with ``time_from_start`` = one period and a zero stamp
+  ("start now"), which the follow-joint-trajectory controller executes at once;
+* it publishes each tick's status (``ON_TIME``, ``FORECAST``, ``HOLD``, ``STOPPED``,
+  ``REJOIN``) on ``/foreco/status`` and a JSON telemetry summary on ``/foreco/telemetry``
+  (both ``std_msgs/String``).
+
+Inside, every message becomes a protocol datagram (:mod:`foreco.runtime.protocol`) at the inbox
+and every datagram a message at the outbox, so the decoder's checks (joint count, finite values,
+joint limits, replay window) and the recovery core are exactly those of the UDP path.
+
+Sequence numbers come from stamps
+---------------------------------
+rospy overwrites ``header.seq`` with its own per-publisher counter, and every relay (a link
+emulator, ``topic_tools relay``) renumbers again, so ``header.seq`` cannot say which command is
+missing. ``header.stamp`` (the operator's send time, kept by relays) can: a command inbox numbers
+each message ``seq_origin + round((stamp - first stamp) / period)``. This needs a publisher that
+stamps its messages with the send time at a steady rate (``rospy.Rate`` is drift-free); a
+message without a stamp is numbered from its receipt time instead (``counters["unstamped"]``),
+which keeps a stream usable but hides its network delay from the deadline rule. ROS 1 has no
+authentication: a key file cannot be used with this transport.
+
+rospy is a Debian package (``python3-rospy``), not a PyPI one: when ``import rospy`` fails, the
+adapter appends the system's ``dist-packages`` (or the paths in ``FORECO_ROS_PYTHONPATH``) to
+``sys.path``, after the virtualenv's own packages, and tries again. One ROS node serves every
+inbox and outbox of a process (rospy allows one per process).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+
+import numpy as np
+
+from foreco.errors import ConfigError
+from foreco.runtime.clock import monotonic_ns
+from foreco.runtime.protocol import Command, encode, peek
+from foreco.runtime.transport import Outbox, QueueInbox, Transport, TransportConfig
+
+__all__ = ["ROS_PYTHON_PATHS", "Ros1Transport", "StampSequencer", "import_rospy"]
+
+#: Where Debian (and a ROS Noetic install) put rospy, tried in order when it is not importable.
+ROS_PYTHON_PATHS = ("/usr/lib/python3/dist-packages", "/opt/ros/noetic/lib/python3/dist-packages")
+_INSTALL_HINT = ("apt-get install ros-core python3-rospy python3-sensor-msgs "
+                 "python3-trajectory-msgs python3-std-msgs")
+_NODE_LOCK = threading.Lock()
+_CLOSE_LINGER_S = 0.25
+
+
+def import_rospy():
+    """``rospy``, from the environment or the system's ROS Python path; ConfigError if absent."""
+    try:
+        import rospy
+        return rospy
+    except ImportError:
+        pass
+    extra = os.environ.get("FORECO_ROS_PYTHONPATH")
+    paths = extra.split(os.pathsep) if extra else ROS_PYTHON_PATHS
+    for path in paths:
+        if path and os.path.isdir(path) and path not in sys.path:
+            sys.path.append(path)  # after the venv: its numpy etc. keep precedence
+    try:
+        import rospy
+        return rospy
+    except ImportError as exc:
+        raise ConfigError(f"transport 'ros1' needs rospy ({exc}); on Debian/Ubuntu: "
+                          f"{_INSTALL_HINT}") from None
+
+
+def _messages():
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    return JointState, JointTrajectory, JointTrajectoryPoint, String
+
+
+def ensure_node(rospy, name: str) -> None:
+    """Start this process's ROS node once (anonymous, rospy's signal handlers off)."""
+    with _NODE_LOCK:
+        if rospy.core.is_initialized():
+            return
+        import rosgraph
+
+        uri = rosgraph.get_master_uri()
+        if not rosgraph.is_master_online(uri):
+            raise ConfigError(f"no ROS master answers at ROS_MASTER_URI={uri!r}: start one "
+                              f"with 'roscore -p PORT' and set ROS_MASTER_URI (and "
+                              f"ROS_HOSTNAME=127.0.0.1 on a single host)")
+        rospy.init_node(name, anonymous=True, disable_signals=True)
+
+
+def _check_topic(address, name: str) -> str:
+    from rosgraph.names import is_legal_name
+
+    text = str(address or "")
+    if not text or not is_legal_name(text) or text.endswith("/"):
+        raise ConfigError(f"'{name}' must be a ROS topic name such as '/foreco/cmd', "
+                          f"got {address!r}")
+    return text
+
+
+class StampSequencer:
+    """Sequence numbers from send stamps: ``origin + round((stamp - epoch) / period)``.
+
+    The epoch is the first stamp seen; ``origin`` (2**20) leaves room below it for commands
+    sent before the first one that arrived (a delayed command 0 numbers ``origin - 1``).
+    """
+
+    origin = 1 << 20
+
+    def __init__(self, period_s: float) -> None:
+        self.period_ns = int(round(period_s * 1e9))
+        self.epoch_ns: int | None = None
+
+    def seq(self, stamp_ns: int) -> int:
+        if self.epoch_ns is None:
+            self.epoch_ns = stamp_ns
+        steps = (stamp_ns - self.epoch_ns + self.period_ns // 2) // self.period_ns
+        return max(0, self.origin + steps)
+
+
+class _JointPicker:
+    """Positions in the configured joint order from a message's name list (cached per list)."""
+
+    def __init__(self, joint_names) -> None:
+        self.joint_names = tuple(joint_names)
+        self._cache: dict[tuple, np.ndarray | None] = {}
+
+    def pick(self, names, positions) -> np.ndarray | None:
+        values = np.asarray(positions, dtype=np.float64)
+        d = len(self.joint_names)
+        if not names:  # unnamed: taken in order when the length matches
+            return values if values.shape == (d,) else None
+        key = tuple(names)
+        index = self._cache.get(key, False)
+        if index is False:
+            where = {n: i for i, n in enumerate(key)}
+            index = None if not all(n in where for n in self.joint_names) \
+                else np.array([where[n] for n in self.joint_names])
+            self._cache[key] = index
+        if index is None or values.shape != (len(key),):
+            return None
+        return values[index]
+
+
+class _RosInbox(QueueInbox):
+    """Messages -> datagrams, on rospy's receive thread."""
+
+    def __init__(self, rospy, topic: str, message_type, picker: _JointPicker, queue_size: int,
+                 sequencer: StampSequencer | None) -> None:
+        super().__init__(topic)
+        self.counters.update(missing_joints=0, no_points=0, bad_message=0, unstamped=0)
+        self._picker = picker
+        self._sequencer = sequencer
+        self._count = 0
+        self.seq_origin = StampSequencer.origin if sequencer is not None else 0
+        self._trajectory = message_type.__name__ == "JointTrajectory"
+        self._subscriber = rospy.Subscriber(topic, message_type, self._on_message,
+                                            queue_size=queue_size, tcp_nodelay=True)
+
+    def _on_message(self, message) -> None:
+        received = monotonic_ns()
+        try:
+            datagram = self._datagram(message)
+        except Exception:  # a message rospy deserialised but we cannot read: counted, dropped
+            self.counters["bad_message"] += 1
+            return
+        if datagram is not None:
+            self.put(datagram, received)
+
+    def _datagram(self, message) -> bytes | None:
+        if self._trajectory:
+            if not message.points:
+                self.counters["no_points"] += 1
+                return None
+            # commands: the first point is the operator's next set-point; executed: the last
+            point = message.points[0 if self._sequencer is not None else -1]
+            joints = self._picker.pick(message.joint_names, point.positions)
+        else:
+            joints = self._picker.pick(message.name, message.position)
+        if joints is None:
+            self.counters["missing_joints"] += 1
+            return None
+        stamp = message.header.stamp.to_nsec()
+        if stamp <= 0:
+            self.counters["unstamped"] += 1
+            stamp = time.time_ns()
+        if self._sequencer is not None:
+            seq = self._sequencer.seq(stamp)
+        else:  # executed commands: TCPROS delivers in order, so arrival order is tick order
+            seq, self._count = self._count, self._count + 1
+        return encode(Command(seq=seq, sent_ns=stamp, joints=joints, gripper=0.0))
+
+    def close(self) -> None:
+        self._subscriber.unregister()
+
+
+class _RosOutbox(Outbox):
+    """Datagrams -> JointState (commands), JointTrajectory (executed) or String (text)."""
+
+    def __init__(self, rospy, topic: str, channel: str, joint_names, period_s: float,
+                 queue_size: int) -> None:
+        self.address = topic
+        self._rospy = rospy
+        JointState, JointTrajectory, JointTrajectoryPoint, String = _messages()
+        self._types = (JointState, JointTrajectory, JointTrajectoryPoint, String)
+        self._channel = channel
+        self._names = list(joint_names)
+        self._time_from_start = rospy.Duration.from_sec(period_s)
+        message_type = {"commands": JointState, "executed": JointTrajectory,
+                        "text": String}[channel]
+        self._publisher = rospy.Publisher(topic, message_type, queue_size=queue_size,
+                                          tcp_nodelay=True)
+        self._last_publish = 0.0
+
+    def _message(self, datagram: bytes):
+        JointState, JointTrajectory, JointTrajectoryPoint, _ = self._types
+        command = peek(datagram)
+        positions = command.joints.tolist()
+        if self._channel == "commands":
+            message = JointState(name=self._names, position=positions)
+            message.header.stamp = self._rospy.Time(nsecs=int(command.sent_ns))
+            return message
+        point = JointTrajectoryPoint(positions=positions, time_from_start=self._time_from_start)
+        return JointTrajectory(joint_names=self._names, points=[point])  # stamp 0: start now
+
+    def send(self, datagram: bytes) -> None:
+        try:
+            self._publisher.publish(self._message(datagram))
+        except self._rospy.ROSException as exc:
+            raise OSError(f"ROS publish on {self.address!r} failed: {exc}") from None
+        self._last_publish = time.monotonic()
+
+    def send_text(self, text: str) -> None:
+        try:
+            self._publisher.publish(self._types[3](data=text))
+        except self._rospy.ROSException as exc:
+            raise OSError(f"ROS publish on {self.address!r} failed: {exc}") from None
+
+    def wait_ready(self, timeout_s: float = 5.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self._publisher.get_num_connections() > 0:
+                return True
+            time.sleep(0.01)
+        return False
+
+    def close(self) -> None:
+        # rospy publishes from a queue on its own thread: unregistering at once would drop the
+        # last messages still queued, so linger briefly after a recent publish
+        linger = self._last_publish + _CLOSE_LINGER_S - time.monotonic()
+        if linger > 0:
+            time.sleep(linger)
+        self._publisher.unregister()
+
+
+class Ros1Transport(Transport):
+    """Topics of this process's ROS node (started on first use)."""
+
+    kind = "ros1"
+
+    def __init__(self, config: TransportConfig) -> None:
+        super().__init__(config)
+        self.rospy = import_rospy()
+        ensure_node(self.rospy, config.ros_node)
+        self._boxes: list = []
+
+    def inbox(self, address, channel="commands", period_s=0.02, name="listen"):
+        JointState, JointTrajectory, _, _ = _messages()
+        cfg = self.config
+        if channel == "commands":
+            message_type = JointState if cfg.ros_input_type == "JointState" else JointTrajectory
+            sequencer = StampSequencer(period_s)
+        else:
+            message_type, sequencer = JointTrajectory, None
+        box = _RosInbox(self.rospy, _check_topic(address, name), message_type,
+                        _JointPicker(cfg.ros_joint_names), cfg.ros_queue_size, sequencer)
+        self._boxes.append(box)
+        return box
+
+    def outbox(self, address, channel="commands", period_s=0.02, name="target"):
+        box = _RosOutbox(self.rospy, _check_topic(address, name), channel,
+                         self.config.ros_joint_names, period_s, self.config.ros_queue_size)
+        self._boxes.append(box)
+        return box
+
+    def close(self) -> None:
+        for box in self._boxes:
+            try:
+                box.close()
+            except Exception:
+                pass
+        self._boxes.clear()

@@ -1,0 +1,333 @@
+"""Transports of the live runtime: how datagrams travel between controller, link, agent, robot.
+
+Every component of the runtime speaks the wire protocol of :mod:`foreco.runtime.protocol`
+(one command = one datagram, authenticated or not). A *transport* carries those datagrams; the
+components never see which one:
+
+``udp``    one datagram per UDP packet; addresses are ``HOST:PORT``.
+``zenoh``  one datagram per Zenoh sample (:mod:`foreco.runtime.zenoh_transport`, the ``zenoh``
+           extra); addresses are key expressions such as ``foreco/robot0/cmd``; peer mode
+           with explicit endpoints, or a router.
+``ros1``   ROS 1 topics (:mod:`foreco.runtime.ros1`, rospy from Debian); addresses are topic
+           names. ROS messages are translated at the edges: an inbox turns each
+           ``sensor_msgs/JointState`` (or ``trajectory_msgs/JointTrajectory``) into a datagram,
+           an outbox turns each datagram back into a message.
+
+Two *channels* exist, because ROS gives them different message types: ``commands`` (operator
+-> link -> agent: JointState by default) and ``executed`` (agent -> robot: a one-point
+JointTrajectory, what the Niryo One's follow-joint-trajectory controller accepts). UDP and Zenoh
+carry the same datagrams on both.
+
+An :class:`Inbox` is polled by the component's own loop: ``wait(timeout)`` then ``drain()``,
+which returns ``(datagram, receive time on CLOCK_MONOTONIC in ns)`` pairs. Transports that
+deliver on their own threads (Zenoh, rospy) stamp the receive time in their callback and
+queue the datagram in a bounded queue; a full queue drops the oldest datagram and counts it
+(``counters["overflow"]``), so a flood cannot grow memory or delay a tick.
+"""
+
+from __future__ import annotations
+
+import collections
+import select
+import socket
+import threading
+from dataclasses import dataclass
+
+from foreco.errors import ConfigError
+from foreco.runtime.clock import monotonic_ns
+from foreco.runtime.net import bind_udp, format_endpoint, parse_endpoint, udp_sender
+
+__all__ = ["CHANNELS", "NIRYO_JOINT_NAMES", "TRANSPORTS", "Inbox", "Outbox", "QueueInbox",
+           "Transport", "TransportConfig", "UdpTransport", "as_transport", "bound_address",
+           "default_address", "open_transport"]
+
+TRANSPORTS = ("udp", "zenoh", "ros1")
+CHANNELS = ("commands", "executed", "text")
+
+#: Joint names of the Niryo One (niryo_one_ros), the ROS adapter's default.
+NIRYO_JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
+
+#: Where each role talks when no address is given, per transport.
+_DEFAULTS = {
+    "zenoh": {"commands": "foreco/robot0/cmd", "executed": "foreco/robot0/exec",
+              "status": "foreco/robot0/status", "telemetry": "foreco/robot0/telemetry"},
+    "ros1": {"commands": "/foreco/cmd",
+             "executed": "/niryo_one_follow_joint_trajectory_controller/command",
+             "status": "/foreco/status", "telemetry": "/foreco/telemetry"},
+}
+
+_INBOX_CAPACITY = 4096  # datagrams queued by a callback transport before the oldest is dropped
+
+
+def default_address(kind: str, role: str) -> str | None:
+    """The default address of ``role`` (commands, executed, status, telemetry) on ``kind``."""
+    return _DEFAULTS.get(kind, {}).get(role)
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """Which transport, and how to reach its peers.
+
+    Parameters
+    ----------
+    kind : str
+        ``udp``, ``zenoh`` or ``ros1``.
+    zenoh_mode : str
+        ``peer`` (default: no router needed) or ``client`` (through the routers in
+        ``zenoh_connect``).
+    zenoh_listen, zenoh_connect : tuple of str
+        Zenoh endpoints, e.g. ``("tcp/127.0.0.1:7447",)``: where this process accepts peers,
+        and which peers (or routers) it connects to.
+    zenoh_multicast : bool
+        Multicast scouting (off: only the explicit endpoints are used, which keeps tests and
+        deployments on the addresses they name).
+    ros_node : str
+        ROS node name (made unique with a suffix).
+    ros_joint_names : tuple of str
+        Joint names of the ROS messages, in the order of the command vector.
+    ros_input_type : str
+        ``JointState`` or ``JointTrajectory``: what the operator publishes.
+    ros_queue_size : int
+        rospy publisher/subscriber queue size.
+    """
+
+    kind: str = "udp"
+    zenoh_mode: str = "peer"
+    zenoh_listen: tuple = ()
+    zenoh_connect: tuple = ()
+    zenoh_multicast: bool = False
+    ros_node: str = "foreco"
+    ros_joint_names: tuple = NIRYO_JOINT_NAMES
+    ros_input_type: str = "JointState"
+    ros_queue_size: int = 100
+
+    def __post_init__(self) -> None:
+        if self.kind not in TRANSPORTS:
+            raise ConfigError(f"'transport' must be one of {list(TRANSPORTS)}, got {self.kind!r}")
+        if self.zenoh_mode not in ("peer", "client"):
+            raise ConfigError(f"'zenoh_mode' must be 'peer' or 'client', got {self.zenoh_mode!r}")
+        for name in ("zenoh_listen", "zenoh_connect", "ros_joint_names"):
+            value = getattr(self, name)
+            if isinstance(value, str) or not all(isinstance(v, str) and v for v in value):
+                raise ConfigError(f"'{name}' must be a list of non-empty strings, got {value!r}")
+        if self.kind == "zenoh" and self.zenoh_mode == "client" and not self.zenoh_connect:
+            raise ConfigError("'zenoh_mode' is 'client' but 'zenoh_connect' names no router")
+        if not self.ros_joint_names or len(set(self.ros_joint_names)) != len(self.ros_joint_names):
+            raise ConfigError(f"'ros_joint_names' must be distinct names, got "
+                              f"{self.ros_joint_names!r}")
+        if self.ros_input_type not in ("JointState", "JointTrajectory"):
+            raise ConfigError(f"'ros_input_type' must be 'JointState' or 'JointTrajectory', "
+                              f"got {self.ros_input_type!r}")
+        if isinstance(self.ros_queue_size, bool) or not isinstance(self.ros_queue_size, int) \
+                or self.ros_queue_size < 1:
+            raise ConfigError(f"'ros_queue_size' must be an int >= 1, got {self.ros_queue_size!r}")
+
+    def to_dict(self) -> dict:
+        """Plain data for summaries."""
+        import dataclasses
+
+        return dataclasses.asdict(self)
+
+
+# ------------------------------------------------------------------------------ interfaces
+class Inbox:
+    """Datagrams arriving at one address; polled by its owner's loop.
+
+    Attributes
+    ----------
+    address : str
+        Printable address (``HOST:PORT``, key expression or topic).
+    counters : dict of str to int
+        Transport-level drops: ``overflow`` (queue full), and for ROS the messages that could
+        not be turned into a datagram (``missing_joints``, ``no_points``, ``bad_message``).
+    seq_origin : int
+        Sequence number of the first command of a stream on this transport (ROS numbers
+        commands from their stamps, from ``seq_origin`` up; see :mod:`foreco.runtime.ros1`).
+    """
+
+    address: str = ""
+    seq_origin: int = 0
+
+    def __init__(self) -> None:
+        self.counters: dict[str, int] = {"overflow": 0}
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` until something can be drained; True if so."""
+        raise NotImplementedError
+
+    def drain(self, limit: int = 256) -> list[tuple[bytes, int]]:
+        """Up to ``limit`` ``(datagram, receive monotonic ns)`` pairs, oldest first."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Stop receiving."""
+
+
+class Outbox:
+    """Where one component sends: ``send(datagram)`` raises ``OSError`` when it cannot."""
+
+    address: str = ""
+
+    def send(self, datagram: bytes) -> None:
+        raise NotImplementedError
+
+    def send_text(self, text: str) -> None:
+        """Status and telemetry lines (UTF-8 payload; ``std_msgs/String`` on ROS)."""
+        self.send(text.encode())
+
+    def wait_ready(self, timeout_s: float = 5.0) -> bool:
+        """Wait until a subscriber is connected (pub/sub transports lose earlier messages)."""
+        return True
+
+    def close(self) -> None:
+        """Stop sending."""
+
+
+class QueueInbox(Inbox):
+    """An inbox fed by callbacks on another thread: a bounded deque plus a wake-up event."""
+
+    def __init__(self, address: str, capacity: int = _INBOX_CAPACITY) -> None:
+        super().__init__()
+        self.address = address
+        self._items: collections.deque = collections.deque()
+        self._capacity = int(capacity)
+        self._event = threading.Event()
+        self._lock = threading.Lock()
+
+    def put(self, datagram: bytes, received_ns: int | None = None) -> None:
+        """Queue one datagram (called from the transport's thread)."""
+        stamp = monotonic_ns() if received_ns is None else received_ns
+        with self._lock:
+            if len(self._items) >= self._capacity:
+                self._items.popleft()
+                self.counters["overflow"] += 1
+            self._items.append((datagram, stamp))
+        self._event.set()
+
+    def wait(self, timeout_s: float) -> bool:
+        if self._items:
+            return True
+        self._event.clear()
+        if self._items:  # a put between the check and the clear
+            return True
+        return self._event.wait(max(0.0, timeout_s))
+
+    def drain(self, limit: int = 256) -> list[tuple[bytes, int]]:
+        out = []
+        with self._lock:
+            items = self._items
+            while items and len(out) < limit:
+                out.append(items.popleft())
+        return out
+
+
+class Transport:
+    """Opens inboxes and outboxes on one transport; ``close()`` releases its session."""
+
+    kind = ""
+
+    def __init__(self, config: TransportConfig) -> None:
+        self.config = config
+
+    def inbox(self, address, channel: str = "commands", period_s: float = 0.02,
+              name: str = "listen") -> Inbox:
+        """Receive on ``address`` (``channel``: commands or executed)."""
+        raise NotImplementedError
+
+    def outbox(self, address, channel: str = "commands", period_s: float = 0.02,
+               name: str = "target") -> Outbox:
+        """Send to ``address`` (``channel``: commands, executed or text)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the session (Zenoh session, ROS publishers and subscribers)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ------------------------------------------------------------------------------ UDP
+class _UdpInbox(Inbox):
+    def __init__(self, address, name: str) -> None:
+        super().__init__()
+        self.sock = bind_udp(address, name=name)
+        self.sock.setblocking(False)
+        self.bound = self.sock.getsockname()
+        self.address = format_endpoint(self.bound)
+
+    def wait(self, timeout_s: float) -> bool:
+        readable, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        return bool(readable)
+
+    def drain(self, limit: int = 256) -> list[tuple[bytes, int]]:
+        out, recv = [], self.sock.recv
+        for _ in range(limit):
+            try:
+                data = recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            out.append((data, monotonic_ns()))
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _UdpOutbox(Outbox):
+    def __init__(self, address, name: str) -> None:
+        self.target = parse_endpoint(address, name)
+        self.address = format_endpoint(self.target)
+        self._sock: socket.socket = udp_sender()
+
+    def send(self, datagram: bytes) -> None:
+        self._sock.sendto(datagram, self.target)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class UdpTransport(Transport):
+    """Plain UDP: an inbox is a bound socket, an outbox an unbound one aimed at a target."""
+
+    kind = "udp"
+
+    def inbox(self, address, channel="commands", period_s=0.02, name="listen") -> Inbox:
+        return _UdpInbox(address if address is not None else "127.0.0.1:0", name)
+
+    def outbox(self, address, channel="commands", period_s=0.02, name="target") -> Outbox:
+        return _UdpOutbox(address, name)
+
+
+def open_transport(config: TransportConfig | str | None = None) -> Transport:
+    """A transport for ``config`` (or its kind name); Zenoh and ROS are imported only here."""
+    if config is None:
+        config = TransportConfig()
+    elif isinstance(config, str):
+        config = TransportConfig(kind=config)
+    if config.kind == "udp":
+        return UdpTransport(config)
+    if config.kind == "zenoh":
+        from foreco.runtime.zenoh_transport import ZenohTransport
+
+        return ZenohTransport(config)
+    from foreco.runtime.ros1 import Ros1Transport
+
+    return Ros1Transport(config)
+
+
+def as_transport(transport) -> tuple[Transport, bool]:
+    """``(transport, owned)``: a Transport is used as given (the caller closes it); a
+    TransportConfig, a kind name or None opens a new one that the component owns and closes."""
+    if isinstance(transport, Transport):
+        return transport, False
+    return open_transport(transport), True
+
+
+def bound_address(inbox: Inbox):
+    """What a component reports as its address: ``(host, port)`` on UDP, else the string."""
+    return getattr(inbox, "bound", inbox.address)

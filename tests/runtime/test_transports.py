@@ -1,0 +1,265 @@
+"""The live runtime over UDP, Zenoh and ROS 1: the same inputs execute the same stream.
+
+Zenoh runs as peers on free TCP ports of 127.0.0.1 with scouting off; ROS 1 under the session's
+own ``roscore`` on 127.0.0.1 (``ros_master``, skipped with the reason where ROS is absent).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from foreco.errors import ConfigError
+from foreco.runtime.agent import Agent
+from foreco.runtime.agent_config import AgentConfig, prepare_agent
+from foreco.runtime.link import LinkConfig
+from foreco.runtime.live import run_pipeline
+from foreco.runtime.protocol import Command, encode
+from foreco.runtime.transport import QueueInbox, TransportConfig, open_transport
+from tests.runtime.live_helpers import KEY, commands, key_file, model_file  # noqa: F401
+from tests.runtime.ros_helpers import ros_master  # noqa: F401
+
+N = 150
+LINK = LinkConfig(mode="bursts", n_commands=N, burst_len=5, n_bursts=3, min_gap=20, margin=20,
+                  seed=3)
+
+
+def _run(kind: str, model_file, key_file=None) -> dict:
+    # a generous deadline: equality of streams is about the data path, not this machine's timing
+    config = AgentConfig(model_file=str(model_file), deadline_s=0.1,
+                         key_file=None if key_file is None else str(key_file))
+    result = run_pipeline(commands(N), LINK, prepare_agent(config),
+                          key=None if key_file is None else KEY, transport=kind)
+    return result
+
+
+@pytest.fixture(scope="module")
+def udp_run(model_file):
+    return _run("udp", model_file)
+
+
+def _assert_same_stream(result: dict, reference: dict) -> None:
+    np.testing.assert_array_equal(result["executed"][:N], reference["executed"][:N])
+    assert result["status"][:N] == reference["status"][:N]
+
+
+def test_udp_reference_forecasts_the_bursts(udp_run):
+    lost = np.flatnonzero(np.isinf(_delays()))
+    assert len(lost) == 15 and udp_run["link"]["dropped"] == 15
+    assert [udp_run["status"][i] for i in lost] == ["FORECAST"] * 15
+    on_time = [i for i in range(N) if i not in set(lost)]
+    np.testing.assert_array_equal(udp_run["executed"][on_time], commands(N)[on_time])
+
+
+def _delays():
+    from foreco.runtime.link import link_delays
+
+    return link_delays(LINK)
+
+
+def test_zenoh_executes_the_udp_stream(udp_run, model_file):
+    result = _run("zenoh", model_file)
+    _assert_same_stream(result, udp_run)
+    assert result["agent"]["transport"] == "zenoh"
+    assert result["link"]["dropped"] == 15 and result["robot"]["received"] >= N
+
+
+def test_zenoh_authenticated_executes_the_udp_stream(udp_run, model_file, key_file):
+    result = _run("zenoh", model_file, key_file)
+    _assert_same_stream(result, udp_run)
+    assert result["agent"]["authenticated"] and result["agent"]["rejected"] == 0
+
+
+def test_ros1_executes_the_udp_stream(udp_run, model_file, ros_master):
+    result = _run("ros1", model_file)
+    _assert_same_stream(result, udp_run)
+    assert result["agent"]["transport"] == "ros1"
+    assert result["agent"]["transport_drops"] == {}
+    # the robot got one JointTrajectory per tick, in tick order
+    arrivals = result["robot"]["arrivals"]
+    assert arrivals[:, 0].tolist() == list(range(len(arrivals)))
+    assert len(arrivals) == result["agent"]["ticks"]
+
+
+def test_zenoh_forged_datagrams_are_rejected(model_file, key_file):
+    """Zenoh carries the UDP protocol unchanged: an untrusted peer's samples are refused."""
+    q = commands(40)
+    listen = f"tcp/127.0.0.1:{_free_port()}"
+    agent_side = open_transport(TransportConfig(kind="zenoh", zenoh_listen=(listen,)))
+    attacker = open_transport(TransportConfig(kind="zenoh", zenoh_connect=(listen,)))
+    executed = []
+    agent = Agent(AgentConfig(key_file=str(key_file), listen="foreco/test/cmd", deadline_s=0.2,
+                              idle_timeout_s=0.4, exit_on_idle=True),
+                  sink=lambda s, x, st: executed.append(np.array(x)), transport=agent_side)
+    out = attacker.outbox("foreco/test/cmd")
+    try:
+        assert out.wait_ready(5.0)
+        import threading
+
+        summary = {}
+        thread = threading.Thread(target=lambda: summary.update(agent.run()))
+        thread.start()
+        t0, evil = time.time_ns(), np.full(6, 0.5)
+        for seq in range(40):
+            sent = t0 + seq * 20_000_000
+            out.send(encode(Command(seq=seq, sent_ns=sent, joints=q[seq], gripper=0.0), key=KEY))
+            out.send(encode(Command(seq=seq + 1, sent_ns=sent, joints=evil, gripper=0.0),
+                            key=b"a different key of 32 bytes long"))
+            out.send(encode(Command(seq=seq + 1, sent_ns=sent, joints=evil, gripper=0.0)))
+            time.sleep(0.02)
+        thread.join(timeout=20)
+    finally:
+        agent_side.close()
+        attacker.close()
+    assert not any(np.array_equal(x, evil) for x in executed)
+    np.testing.assert_array_equal(np.array(executed[:40]), q)
+    assert summary["received"] == 120, summary
+    assert summary["rejections"] == {"bad_tag": 40, "missing_tag": 40}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+# ------------------------------------------------------------------ ROS message translation
+def test_ros1_malformed_messages_are_counted_not_executed(ros_master):
+    rospy, _ = ros_master
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    names = [f"joint_{j}" for j in range(1, 7)]
+    transport = open_transport(TransportConfig(kind="ros1"))
+    try:
+        inbox = transport.inbox("/foreco_test/malformed", "commands", 0.02)
+        executed_in = transport.inbox("/foreco_test/malformed_exec", "executed", 0.02)
+        pub = rospy.Publisher("/foreco_test/malformed", JointState, queue_size=50)
+        pub_exec = rospy.Publisher("/foreco_test/malformed_exec", JointTrajectory, queue_size=50)
+        _wait_connected(pub, pub_exec)
+        now = rospy.Time(nsecs=time.time_ns())
+        good = JointState(name=list(reversed(names)), position=[0.6, 0.5, 0.4, 0.3, 0.2, 0.1])
+        good.header.stamp = now
+        pub.publish(good)
+        pub.publish(JointState(name=names[:5], position=[0.1] * 5))        # a joint missing
+        pub.publish(JointState(name=names, position=[0.1] * 5))            # lengths disagree
+        pub.publish(JointState(name=[], position=[0.1] * 6))               # unnamed, unstamped
+        pub_exec.publish(JointTrajectory(joint_names=names, points=[]))    # no point
+        pub_exec.publish(JointTrajectory(joint_names=names, points=[
+            JointTrajectoryPoint(positions=[0.0] * 6), JointTrajectoryPoint(positions=[0.2] * 6)]))
+        got = _collect(inbox, 2)
+        got_exec = _collect(executed_in, 1)
+    finally:
+        transport.close()
+    assert inbox.counters["missing_joints"] == 2 and inbox.counters["unstamped"] == 1
+    assert executed_in.counters["no_points"] == 1
+    from foreco.runtime.protocol import peek
+
+    first = peek(got[0][0])
+    np.testing.assert_array_equal(first.joints, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6])  # by name
+    assert first.sent_ns == now.to_nsec() and first.seq == inbox.seq_origin
+    np.testing.assert_array_equal(peek(got_exec[0][0]).joints, np.full(6, 0.2))  # last point
+
+
+def _wait_connected(*publishers, timeout=10.0):
+    end = time.monotonic() + timeout
+    while any(p.get_num_connections() < 1 for p in publishers):
+        assert time.monotonic() < end, "ROS subscriber never connected"
+        time.sleep(0.01)
+
+
+def _collect(inbox, count, timeout=10.0):
+    got, end = [], time.monotonic() + timeout
+    while len(got) < count and time.monotonic() < end:
+        if inbox.wait(0.05):
+            got += inbox.drain()
+    time.sleep(0.2)  # anything else still in flight
+    got += inbox.drain()
+    return got
+
+
+def test_ros1_nan_reaches_the_decoder_and_is_rejected(ros_master):
+    """Values are checked by the same decoder as on UDP: NaN is rejected as non_finite."""
+    from foreco.runtime.protocol import Decoder
+
+    rospy, _ = ros_master
+    from sensor_msgs.msg import JointState
+
+    transport = open_transport(TransportConfig(kind="ros1"))
+    try:
+        inbox = transport.inbox("/foreco_test/nan", "commands", 0.02)
+        pub = rospy.Publisher("/foreco_test/nan", JointState, queue_size=10)
+        _wait_connected(pub)
+        message = JointState(name=[f"joint_{j}" for j in range(1, 7)],
+                             position=[0.1, float("nan"), 0.1, 0.1, 0.1, 0.1])
+        message.header.stamp = rospy.Time(nsecs=time.time_ns())
+        pub.publish(message)
+        got = _collect(inbox, 1)
+    finally:
+        transport.close()
+    decoder = Decoder(6)
+    assert [decoder.decode(data) for data, _ in got] == [None]
+    assert decoder.rejections["non_finite"] == 1
+
+
+# ------------------------------------------------------------------ pieces without a network
+def test_stamp_sequencer_tolerates_jitter_below_half_a_period():
+    from foreco.runtime.ros1 import StampSequencer
+
+    sequencer = StampSequencer(0.02)
+    rng = np.random.default_rng(0)
+    base = 1_700_000_000_000_000_000
+    jitter = rng.integers(-9_000_000, 9_000_000, size=500)
+    seqs = [sequencer.seq(base + i * 20_000_000 + (jitter[i] if i else 0)) for i in range(500)]
+    assert seqs == [StampSequencer.origin + i for i in range(500)]
+    assert sequencer.seq(base - 20_000_000) == StampSequencer.origin - 1  # sent before the first
+
+
+def test_queue_inbox_drops_the_oldest_when_full_and_counts_it():
+    inbox = QueueInbox("test", capacity=3)
+    assert not inbox.wait(0.0)
+    for i in range(5):
+        inbox.put(bytes([i]), received_ns=i)
+    assert inbox.wait(0.0)
+    assert inbox.drain() == [(bytes([2]), 2), (bytes([3]), 3), (bytes([4]), 4)]
+    assert inbox.counters["overflow"] == 2
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    (dict(kind="tcp"), "'transport' must be one of"),
+    (dict(kind="zenoh", zenoh_mode="router"), "'zenoh_mode'"),
+    (dict(kind="zenoh", zenoh_mode="client"), "names no router"),
+    (dict(zenoh_listen="tcp/127.0.0.1:7447"), "'zenoh_listen' must be a list"),
+    (dict(ros_joint_names=("a", "a")), "distinct"),
+    (dict(ros_input_type="Twist"), "'ros_input_type'"),
+])
+def test_transport_config_errors_name_the_field(kwargs, words):
+    with pytest.raises(ConfigError, match=words):
+        TransportConfig(**kwargs)
+
+
+def test_agent_config_refuses_keys_and_wrong_joint_names_on_ros1(key_file):
+    with pytest.raises(ConfigError, match="no authentication"):
+        AgentConfig(transport="ros1", key_file=str(key_file))
+    with pytest.raises(ConfigError, match="names 2 joints"):
+        AgentConfig(transport={"kind": "ros1", "ros_joint_names": ["a", "b"]})
+    with pytest.raises(ConfigError, match="unknown key"):
+        AgentConfig(transport={"kind": "ros1", "ros_jonts": ["a"]})
+    assert AgentConfig(transport="ros1").listen_address == "/foreco/cmd"
+    assert AgentConfig(transport="zenoh").listen_address == "foreco/robot0/cmd"
+
+
+def test_bad_zenoh_key_expression_fails_at_start_up():
+    with open_transport(TransportConfig(kind="zenoh")) as transport:
+        with pytest.raises(ConfigError, match="key expression"):
+            transport.inbox("/foreco/cmd")
+
+
+def test_bad_ros_topic_fails_at_start_up(ros_master):
+    with open_transport(TransportConfig(kind="ros1")) as transport:
+        with pytest.raises(ConfigError, match="ROS topic name"):
+            transport.outbox("foreco cmd")
