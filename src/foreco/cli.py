@@ -264,6 +264,9 @@ def _agent(args: argparse.Namespace) -> int:
         exit_on_idle=True if args.exit_on_idle else None)
     agent = Agent(config)
     _on_signals(agent.stop)
+    if not agent.wait_ready(args.ready_timeout):  # pub/sub: the robot's subscriber
+        print(f"agent: no subscriber on {config.robot!r} after {args.ready_timeout:g} s; "
+              f"going on", flush=True)
     print(f"agent: {config.transport.kind}, robot {config.robot or '-'}, listening on "
           f"{agent.endpoint}", flush=True)
     summary = agent.run(duration_s=args.duration)
@@ -469,6 +472,8 @@ def build_parser() -> argparse.ArgumentParser:
     agt.add_argument("--idle-timeout", type=float, help="end the session after this silence [s]")
     agt.add_argument("--exit-on-idle", action="store_true", help="exit when the session ends")
     agt.add_argument("--duration", type=float, help="exit after this many seconds")
+    agt.add_argument("--ready-timeout", type=float, default=2.0,
+                     help="zenoh/ros1: wait this long for the robot's subscriber at start (2)")
     _add_transport_args(agt, default=None)
     agt.set_defaults(func=_agent)
 

@@ -59,6 +59,9 @@ def ros_master(tmp_path_factory):
             if core.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"roscore did not start on port {port} (see {log.name})")
             time.sleep(0.05)
+        from foreco.runtime.ros1 import ensure_node
+
+        ensure_node(rospy, "foreco_tests")  # the tests' own publishers need this node too
         yield rospy, env
     finally:
         if rospy.core.is_initialized():
