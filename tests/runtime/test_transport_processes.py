@@ -19,7 +19,6 @@ import numpy as np
 
 from tests.runtime.live_helpers import (commands, key_file, model_file,  # noqa: F401
                                         read_json)
-from tests.runtime.ros_helpers import ros_master  # noqa: F401
 
 NIRYO_TOPIC = "/niryo_one_follow_joint_trajectory_controller/command"
 NAMES = [f"joint_{j}" for j in range(1, 7)]

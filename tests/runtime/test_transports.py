@@ -19,7 +19,6 @@ from foreco.runtime.live import run_pipeline
 from foreco.runtime.protocol import Command, encode
 from foreco.runtime.transport import QueueInbox, TransportConfig, open_transport
 from tests.runtime.live_helpers import KEY, commands, key_file, model_file  # noqa: F401
-from tests.runtime.ros_helpers import ros_master  # noqa: F401
 
 N = 150
 LINK = LinkConfig(mode="bursts", n_commands=N, burst_len=5, n_bursts=3, min_gap=20, margin=20,
@@ -207,16 +206,32 @@ def test_ros1_nan_reaches_the_decoder_and_is_rejected(ros_master):
 
 
 # ------------------------------------------------------------------ pieces without a network
-def test_stamp_sequencer_tolerates_jitter_below_half_a_period():
+def test_stamp_sequencer_keeps_numbers_under_late_sends():
     from foreco.runtime.ros1 import StampSequencer
 
-    sequencer = StampSequencer(0.02)
-    rng = np.random.default_rng(0)
+    origin, period = StampSequencer.origin, 20_000_000
     base = 1_700_000_000_000_000_000
-    jitter = rng.integers(-9_000_000, 9_000_000, size=500)
-    seqs = [sequencer.seq(base + i * 20_000_000 + (jitter[i] if i else 0)) for i in range(500)]
-    assert seqs == [StampSequencer.origin + i for i in range(500)]
-    assert sequencer.seq(base - 20_000_000) == StampSequencer.origin - 1  # sent before the first
+    rng = np.random.default_rng(0)
+    # the first command 3 ms late, then on schedule or up to 13 ms late (one-sided jitter),
+    # and a few 1.5 ms early (4.5 ms before the first one's phase: within the quarter period)
+    late = np.concatenate([[3_000_000], rng.integers(0, 13_000_000, size=499)])
+    late[rng.choice(np.arange(1, 500), size=20, replace=False)] = -1_500_000
+    sequencer = StampSequencer(0.02)
+    seqs = [sequencer.seq(base + i * period + int(late[i])) for i in range(500)]
+    assert seqs == [origin + i for i in range(500)]
+    # a command sent before the first one that arrived (delayed on the way): one below
+    assert sequencer.seq(base - period) == origin - 1
+
+
+def test_stamp_sequencer_drops_a_slot_conflict_instead_of_faking_a_restart():
+    from foreco.runtime.ros1 import StampSequencer
+
+    origin, period, base = StampSequencer.origin, 20_000_000, 10**18
+    sequencer = StampSequencer(0.02)
+    assert sequencer.seq(base) == origin
+    assert sequencer.seq(base + period + 17_000_000) == origin + 2   # 17 ms late: next slot
+    assert sequencer.seq(base + 2 * period) is None                  # its own slot is taken
+    assert sequencer.seq(base + 3 * period) == origin + 3            # back on the grid
 
 
 def test_queue_inbox_drops_the_oldest_when_full_and_counts_it():
@@ -263,3 +278,21 @@ def test_bad_ros_topic_fails_at_start_up(ros_master):
     with open_transport(TransportConfig(kind="ros1")) as transport:
         with pytest.raises(ConfigError, match="ROS topic name"):
             transport.outbox("foreco cmd")
+
+
+def test_agent_toml_transport_table_and_cli_override(tmp_path):
+    from foreco.runtime.agent_config import load_agent_config
+
+    path = tmp_path / "agent.toml"
+    path.write_text('[agent]\nlisten = "foreco/arm1/cmd"\nrobot = "foreco/arm1/exec"\n'
+                    '[agent.transport]\nkind = "zenoh"\nzenoh_listen = ["tcp/127.0.0.1:7447"]\n')
+    config = load_agent_config(path)
+    assert config.transport == TransportConfig(kind="zenoh", zenoh_listen=("tcp/127.0.0.1:7447",))
+    assert config.listen_address == "foreco/arm1/cmd"
+    overridden = load_agent_config(path, transport=TransportConfig(kind="zenoh",
+                                                                   zenoh_mode="client",
+                                                                   zenoh_connect=("tcp/r:7447",)))
+    assert overridden.transport.zenoh_mode == "client" and overridden.robot == "foreco/arm1/exec"
+    path.write_text('[agent]\ntransport = "ros2"\n')
+    with pytest.raises(ConfigError, match="'transport' must be one of"):
+        load_agent_config(path)

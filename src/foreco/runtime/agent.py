@@ -148,6 +148,11 @@ class Agent:
         """Serve until :meth:`stop` (or ``duration_s``, or idle with ``exit_on_idle``); write the
         summary file and return the summary."""
         end = None if duration_s is None else monotonic_ns() + int(duration_s * 1e9)
+        if self.config.freeze_gc:
+            import gc
+
+            gc.collect()
+            gc.freeze()
         try:
             self._loop(end)
         finally:

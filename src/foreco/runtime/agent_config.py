@@ -101,6 +101,11 @@ class AgentConfig:
         :mod:`foreco.runtime.clock`).
     telemetry_interval_s : float
         Period of the telemetry line.
+    freeze_gc : bool
+        At start, collect garbage once and freeze the collector's generations
+        (``gc.freeze()``), so that a full collection never rescans the start-up objects (numpy,
+        numba, rospy, zenoh: 10^5 objects) in the middle of a tick. A full collection of an
+        unfrozen heap measured 13 to 90 ms here, longer than a period.
     """
 
     transport: Any = "udp"
@@ -123,6 +128,7 @@ class AgentConfig:
     flush_interval_s: float = 0.25
     clock_offset_ns: int = 0
     telemetry_interval_s: float = 1.0
+    freeze_gc: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "transport", _transport_config(self.transport))

@@ -221,6 +221,10 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
     # pub/sub transports drop what is published before the subscriber is connected
     agent.wait_ready()
     link.outbox.wait_ready()
+    import gc
+
+    gc.collect()
+    gc.freeze()  # four loops share this heap: no full collection rescans the start-up objects
     out: dict = {}
     threads = [threading.Thread(target=lambda: out.__setitem__("robot", robot.run()), daemon=True),
                threading.Thread(target=lambda: out.__setitem__("agent", agent.run()), daemon=True),

@@ -22,8 +22,9 @@ Sequence numbers come from stamps
 rospy overwrites ``header.seq`` with its own per-publisher counter, and every relay (a link
 emulator, ``topic_tools relay``) renumbers again, so ``header.seq`` cannot say which command is
 missing. ``header.stamp`` (the operator's send time, kept by relays) can: a command inbox numbers
-each message ``seq_origin + round((stamp - first stamp) / period)``. This needs a publisher that
-stamps its messages with the send time at a steady rate (``rospy.Rate`` is drift-free); a
+each message from its stamp on the sender's grid of periods (:class:`StampSequencer`: up to
+three quarters of a period of send lateness keeps a command's number). This needs a publisher
+that stamps its messages with the send time at a steady rate (``rospy.Rate`` is drift-free); a
 message without a stamp is numbered from its receipt time instead (``counters["unstamped"]``),
 which keeps a stream usable but hides its network delay from the deadline rule. ROS 1 has no
 authentication: a key file cannot be used with this transport.
@@ -112,23 +113,45 @@ def _check_topic(address, name: str) -> str:
 
 
 class StampSequencer:
-    """Sequence numbers from send stamps: ``origin + round((stamp - epoch) / period)``.
+    """Sequence numbers from send stamps, on the sender's own grid of periods.
 
-    The epoch is the first stamp seen; ``origin`` (2**20) leaves room below it for commands
-    sent before the first one that arrived (a delayed command 0 numbers ``origin - 1``).
+    A command numbers ``origin + floor((stamp - epoch + early) / period)``: the grid is the
+    sender's schedule, ``epoch`` its earliest phase seen so far (the first stamp, lowered
+    whenever a command comes earlier in its period), and ``early`` (a quarter period) how much
+    earlier than that a command may come. Publishers send on their schedule or late (a
+    ``rospy.Rate`` loop sleeps until the period's start, then publishes), so the jitter is
+    one-sided and a command sent up to three quarters of a period late keeps its number.
+    ``origin`` (2**20) leaves room below for commands sent before the first one that arrived.
+
+    A command whose stamp is later than the newest numbered one but whose number is not higher
+    means the previous command came more than three quarters of a period late and took this
+    slot: :meth:`seq` returns None (dropped, counted ``slot_conflict``), because handing the
+    decoder a lower number with a later send time would read as a controller restart.
     """
 
     origin = 1 << 20
 
     def __init__(self, period_s: float) -> None:
         self.period_ns = int(round(period_s * 1e9))
+        self.early_ns = self.period_ns // 4
         self.epoch_ns: int | None = None
+        self._highest: tuple[int, int] | None = None  # (seq, stamp) of the newest numbered
 
-    def seq(self, stamp_ns: int) -> int:
+    def seq(self, stamp_ns: int) -> int | None:
+        """The number of a command sent at ``stamp_ns``; None for a slot conflict."""
         if self.epoch_ns is None:
             self.epoch_ns = stamp_ns
-        steps = (stamp_ns - self.epoch_ns + self.period_ns // 2) // self.period_ns
-        return max(0, self.origin + steps)
+        steps = (stamp_ns - self.epoch_ns + self.early_ns) // self.period_ns
+        self.epoch_ns = min(self.epoch_ns, stamp_ns - steps * self.period_ns)
+        seq = max(0, self.origin + steps)
+        if self._highest is not None:
+            top, top_stamp = self._highest
+            if seq <= top and stamp_ns > top_stamp:
+                return None
+            if seq <= top:
+                return seq  # a delayed command, sent before the newest: the decoder's window
+        self._highest = (seq, stamp_ns)
+        return seq
 
 
 class _JointPicker:
@@ -161,7 +184,8 @@ class _RosInbox(QueueInbox):
     def __init__(self, rospy, topic: str, message_type, picker: _JointPicker, queue_size: int,
                  sequencer: StampSequencer | None) -> None:
         super().__init__(topic)
-        self.counters.update(missing_joints=0, no_points=0, bad_message=0, unstamped=0)
+        self.counters.update(missing_joints=0, no_points=0, bad_message=0, unstamped=0,
+                             slot_conflict=0)
         self._picker = picker
         self._sequencer = sequencer
         self._count = 0
@@ -199,6 +223,9 @@ class _RosInbox(QueueInbox):
             stamp = time.time_ns()
         if self._sequencer is not None:
             seq = self._sequencer.seq(stamp)
+            if seq is None:
+                self.counters["slot_conflict"] += 1
+                return None
         else:  # executed commands: TCPROS delivers in order, so arrival order is tick order
             seq, self._count = self._count, self._count + 1
         return encode(Command(seq=seq, sent_ns=stamp, joints=joints, gripper=0.0))
