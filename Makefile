@@ -31,6 +31,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_recovery.py
 	$(PY) benchmarks/bench_forecasters.py
 	$(PY) benchmarks/bench_live.py --duration 20
+	$(PY) benchmarks/bench_transports.py --duration 20
 
 clean:
 	rm -rf $(VENV) results .cache build *.egg-info src/*.egg-info
