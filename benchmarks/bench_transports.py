@@ -137,6 +137,7 @@ def main(argv=None) -> int:
                                    "status": result["status"][:n],
                                    "arrival": result["agent"]["arrival_delay"],
                                    "late": result["agent"]["late"],
+                                   "drops": result["agent"]["transport_drops"],
                                    "misses": result["agent"]["agent_deadline_misses"]})
                 s = _stats_us(added)
                 print(f"round {round_ + 1} {kind:>5}: added p50 {s['p50_us']:.0f} us, p99 "
@@ -158,6 +159,7 @@ def main(argv=None) -> int:
             for r in items]
         report["transports"][kind] = {"added_latency": stats, "slots_differing_from_udp": differ,
                                       "late_commands": [r["late"] for r in items],
+                                      "transport_drops": [r["drops"] for r in items],
                                       "arrival_delay_per_run": [r["arrival"] for r in items],
                                       "agent_deadline_misses": [r["misses"] for r in items]}
     base = report["transports"].get("udp")
@@ -173,6 +175,9 @@ def main(argv=None) -> int:
               f"{ratio50:.2f} | {ratio99:.2f} | {arrival['p50_us']:.0f} / "
               f"{arrival['p99_us']:.0f} | {item['late_commands']} | "
               f"{item['slots_differing_from_udp']} |")
+    for kind, item in report["transports"].items():
+        if any(item["transport_drops"]):
+            print(f"{kind}: transport drops per run {item['transport_drops']}")
     if args.json:
         from foreco.runtime.telemetry import write_json_atomic
 
