@@ -278,6 +278,10 @@ def run_live(config: LiveConfig, log=print) -> dict:
     import sys
 
     sys.setswitchinterval(1e-4)  # four loops share one interpreter: hand the GIL over quickly
+    if config.transport != "udp":  # a missing extra or ROS master fails now, not after a run
+        from foreco.runtime.transport import TransportConfig, open_transport
+
+        open_transport(TransportConfig(kind=config.transport, ros_node="foreco_live")).close()
     out_dir = Path(config.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     commands = load_commands(config.source, config.start, config.n_commands, config.period_s)
