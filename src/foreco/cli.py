@@ -261,7 +261,7 @@ def _agent(args: argparse.Namespace) -> int:
         deadline_s=args.deadline_s, model_file=args.model_file, key_file=args.key_file,
         robot_key_file=args.robot_key_file, policy=policy, log_file=args.log_file,
         summary_file=args.summary_file, idle_timeout_s=args.idle_timeout,
-        exit_on_idle=True if args.exit_on_idle else None)
+        exit_on_idle=True if args.exit_on_idle else None, freeze_gc=True)
     agent = Agent(config)
     _on_signals(agent.stop)
     if not agent.wait_ready(args.ready_timeout):  # pub/sub: the robot's subscriber

@@ -69,8 +69,8 @@ def test_agent_process_between_a_ros_teleop_node_and_the_niryo_topic(ros_master,
     agent = _foreco("agent", "--transport", "ros1", "--listen", "/teleop/joint_command",
                     "--robot", NIRYO_TOPIC, "--status", "/foreco/status",
                     "--telemetry", "/foreco/telemetry", "--model-file", str(model_file),
-                    "--deadline-s", "0.1", "--summary-file", str(summary_file),
-                    "--idle-timeout", "0.5", "--exit-on-idle")
+                    "--deadline-s", "0.3", "--summary-file", str(summary_file),
+                    "--idle-timeout", "0.8", "--exit-on-idle")
     try:
         assert "listening on /teleop/joint_command" in _wait_for_line(agent, "listening on")
         end = time.monotonic() + 20
@@ -80,13 +80,16 @@ def test_agent_process_between_a_ros_teleop_node_and_the_niryo_topic(ros_master,
                                             agent.poll())
             time.sleep(0.02)
         q, lost = commands(100), set(range(40, 45))
-        rate = rospy.Rate(50)  # drift-free, like a teleoperation node's loop
+        # a teleoperation loop stamping each command with its period's scheduled time (this
+        # test process may stall; the stamps, hence the numbers, do not)
+        t0 = time.time_ns() + 50_000_000
         for i in range(100):
+            due = t0 + i * 20_000_000
+            time.sleep(max(0.0, (due - time.time_ns()) / 1e9))
             if i not in lost:
                 message = JointState(name=NAMES, position=q[i].tolist())
-                message.header.stamp = rospy.Time.now()
+                message.header.stamp = rospy.Time(nsecs=due)
                 teleop.publish(message)
-            rate.sleep()
         assert agent.wait(timeout=30) == 0, agent.stderr.read()
         time.sleep(0.3)
     finally:
@@ -125,8 +128,8 @@ def test_controller_agent_robot_processes_over_zenoh(tmp_path, key_file):
         agent = _foreco("agent", "--transport", "zenoh", "--zenoh-listen", agent_at,
                         "--zenoh-connect", robot_at, "--robot", "foreco/robot0/exec",
                         "--key-file", str(key_file), "--robot-key-file", str(key_file),
-                        "--deadline-s", "0.1", "--summary-file", str(summary_file),
-                        "--idle-timeout", "0.5", "--exit-on-idle")
+                        "--deadline-s", "0.3", "--summary-file", str(summary_file),
+                        "--idle-timeout", "0.8", "--exit-on-idle")
         assert "foreco/robot0/cmd" in _wait_for_line(agent, "listening on")
         controller = _foreco("controller", "--transport", "zenoh", "--zenoh-connect", agent_at,
                              "--key-file", str(key_file), "--source",

@@ -94,7 +94,11 @@ class Agent:
             self._close_boxes()
             raise
         self._stop = threading.Event()
-        self.log = TickLog(cfg.log_file, cfg.joint_count, cfg.flush_interval_s)
+        try:
+            self.log = TickLog(cfg.log_file, cfg.joint_count, cfg.flush_interval_s)
+        except BaseException:
+            self._close_boxes()
+            raise
         self.received = 0
         self.ticks = 0
         self.status_counts: dict[str, int] = {}
@@ -112,6 +116,7 @@ class Agent:
         self._slot_base = 0  # agent slot number of the session's slot 0
         self.arrival_delay_ns: collections.deque = collections.deque(maxlen=10_000)
         self.text_send_errors = 0
+        self.inbox_errors = 0
         self._next_telemetry_ns = 0
 
     def _open_boxes(self, cfg) -> None:
@@ -156,11 +161,13 @@ class Agent:
         try:
             self._loop(end)
         finally:
-            if self._core is not None:
-                self._end_session("stopped")
-            self.log.close()
-            summary = self.summary()
-            self._close_boxes()
+            try:
+                if self._core is not None:
+                    self._end_session("stopped")
+                self.log.close()
+                summary = self.summary()
+            finally:
+                self._close_boxes()
             if self.config.summary_file:
                 write_json_atomic(self.config.summary_file, summary)
         return summary
@@ -188,7 +195,13 @@ class Agent:
             self.log.maybe_flush(now)
             if self._telemetry is not None and now >= self._next_telemetry_ns:
                 self._send_telemetry(now)
-            if inbox.wait(timeout):
+            try:
+                ready = inbox.wait(timeout)
+            except (OSError, ValueError):  # e.g. a socket closed under us: keep ticking
+                self.inbox_errors += 1
+                self._stop.wait(timeout)
+                continue
+            if ready:
                 self._drain(inbox)
 
     def _drain(self, inbox) -> None:
@@ -322,6 +335,7 @@ class Agent:
             "arrival_delay": lateness_percentiles_us(list(self.arrival_delay_ns)),
             "transport_drops": {k: v for k, v in self.inbox.counters.items() if v},
             "text_send_errors": self.text_send_errors,
+            "inbox_errors": self.inbox_errors,
             "sessions": self.sessions,
             "events": self.events,
             "log_rows": self.log.rows,

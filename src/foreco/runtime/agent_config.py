@@ -105,7 +105,8 @@ class AgentConfig:
         At start, collect garbage once and freeze the collector's generations
         (``gc.freeze()``), so that a full collection never rescans the start-up objects (numpy,
         numba, rospy, zenoh: 10^5 objects) in the middle of a tick. A full collection of an
-        unfrozen heap measured 13 to 90 ms here, longer than a period.
+        unfrozen heap measured 13 to 90 ms here, longer than a period. It affects the whole
+        process, so it is off for an embedded agent and on in ``foreco agent``.
     """
 
     transport: Any = "udp"
@@ -128,7 +129,7 @@ class AgentConfig:
     flush_interval_s: float = 0.25
     clock_offset_ns: int = 0
     telemetry_interval_s: float = 1.0
-    freeze_gc: bool = True
+    freeze_gc: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "transport", _transport_config(self.transport))

@@ -2,8 +2,12 @@
 (UDP by default; Zenoh or ROS 1 ``sensor_msgs/JointState``, :mod:`foreco.runtime.transport`).
 
 Command ``i`` is sent at ``t0 + i * period_s`` on the monotonic clock (a drift-free schedule,
-:class:`foreco.runtime.clock.Schedule`), stamped with the wall-clock send time
-(``time.time_ns()``), sequence numbers from 0. With a key each datagram carries an HMAC tag;
+:class:`foreco.runtime.clock.Schedule`), stamped with that scheduled time on the wall clock
+(``t0`` mapped through ``time.time_ns() - time.monotonic_ns()``), sequence numbers from 0. The
+stamp is when the command was due, not when a stalled sender got round to it: a controller
+that runs late makes its commands late for the robot, and the deadline rule sees it; and a
+sender catching up after a stall does not send stamps closer than a period, which would merge
+slots on a transport that numbers commands from their stamps (ROS 1). With a key each datagram carries an HMAC tag;
 with a forecaster it piggybacks the sender's ``forecast_steps``-step forecast made from the
 true commands (:func:`foreco.recovery.policy.sender_forecasts`).
 """
@@ -11,13 +15,14 @@ true commands (:func:`foreco.recovery.policy.sender_forecasts`).
 from __future__ import annotations
 
 import threading
-import time
+
 from dataclasses import dataclass
 
 import numpy as np
 
 from foreco.errors import ConfigError
-from foreco.runtime.clock import Schedule, lateness_percentiles_us, monotonic_ns
+from foreco.runtime.clock import (Schedule, lateness_percentiles_us, monotonic_ns,
+                                  wall_minus_monotonic_ns)
 from foreco.runtime.protocol import Command, encode
 from foreco.runtime.transport import as_transport
 
@@ -165,13 +170,15 @@ class Controller:
         schedule = Schedule(monotonic_ns() + int(start_delay_s * 1e9) if t0_ns is None else t0_ns,
                             self.period_s)
         stats = self.stats
+        wall0 = schedule.t0_ns + wall_minus_monotonic_ns()
+        period_ns = schedule.period_ns
         try:
             for seq in range(len(self.commands)):
                 if stop is not None and stop.is_set():
                     break
                 stats.lateness_ns.append(schedule.wait(seq))
                 try:
-                    outbox.send(self.datagram(seq, time.time_ns()))
+                    outbox.send(self.datagram(seq, wall0 + seq * period_ns))
                     stats.sent += 1
                 except OSError:
                     stats.send_errors += 1

@@ -133,7 +133,8 @@ class Link:
     ----------
     counts : dict
         ``received``, ``forwarded``, ``delayed``, ``dropped``, ``passthrough`` (unreadable or
-        beyond the delay array, forwarded unchanged).
+        beyond the delay array, forwarded unchanged); :meth:`run` adds the inbox's own drops
+        as ``transport_<reason>``.
     """
 
     def __init__(self, config: LinkConfig, target, listen="127.0.0.1:0", delays_s=None,
@@ -144,8 +145,13 @@ class Link:
                           for d in self.delays_s]
         self.transport, self._owns_transport = as_transport(transport)
         period = config.period_s
-        self.inbox = self.transport.inbox(listen, "commands", period, "listen")
-        self.outbox = self.transport.outbox(target, "commands", period, "target")
+        self.inbox = self.outbox = None
+        try:
+            self.inbox = self.transport.inbox(listen, "commands", period, "listen")
+            self.outbox = self.transport.outbox(target, "commands", period, "target")
+        except BaseException:
+            self._close()
+            raise
         self.address = bound_address(self.inbox)
         self.target = self.outbox.address
         self.counts = dict.fromkeys(("received", "forwarded", "delayed", "dropped",
@@ -174,11 +180,17 @@ class Link:
         finally:
             self.stop()
             releaser.join(timeout=1.0)
-            inbox.close()
-            self.outbox.close()
-            if self._owns_transport:
-                self.transport.close()
-        return dict(self.counts)
+            self._close()
+        # what the transport itself dropped (a ROS slot conflict, a full queue) counts too
+        return {**self.counts, **{f"transport_{k}": v for k, v in inbox.counters.items() if v}}
+
+    def _close(self) -> None:
+        for box in (self.inbox, self.outbox):
+            if box is not None:
+                box.close()
+        if self._owns_transport:
+            self.transport.close()
+            self._owns_transport = False
 
     def _impair(self, data: bytes, now: int) -> None:
         counts = self.counts

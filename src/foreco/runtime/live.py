@@ -135,12 +135,16 @@ class _Wiring:
             listen = {name: (f"tcp/127.0.0.1:{port}",) for name, port in ports.items()}
             dials = {"controller": "link", "link": "agent", "agent": "robot"}
             self.transports = {}
-            for name in ("robot", "agent", "link", "controller"):
-                config = TransportConfig(kind="zenoh", zenoh_listen=listen.get(name, ()),
-                                         zenoh_connect=listen[dials[name]] if name in dials
-                                         else ())
-                self.transports[name] = open_transport(config)
-                self._owned.append(self.transports[name])
+            try:
+                for name in ("robot", "agent", "link", "controller"):
+                    config = TransportConfig(kind="zenoh", zenoh_listen=listen.get(name, ()),
+                                             zenoh_connect=listen[dials[name]] if name in dials
+                                             else ())
+                    self.transports[name] = open_transport(config)
+                    self._owned.append(self.transports[name])
+            except BaseException:
+                self.close()
+                raise
             self.addresses = {"link": f"foreco/live-{tag}/op", "agent": f"foreco/live-{tag}/cmd",
                               "robot": f"foreco/live-{tag}/exec"}
             return
@@ -184,11 +188,18 @@ def run_pipeline(commands: np.ndarray, link_config: LinkConfig, setup, servo=Non
     delays = link_delays(link_config)
     # the agent exits once the controller is done; a burst must not look like the end
     idle = 0.3 + setup.config.period_s * (longest_run(~(delays <= setup.config.period_s)) + 4)
+    import gc
+    import sys
+
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)  # four loops share one interpreter: hand the GIL over quickly
     wiring = _Wiring(transport)
     try:
         return _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle)
     finally:
         wiring.close()
+        gc.unfreeze()  # frozen for the run (below); the run's garbage is collectable again
+        sys.setswitchinterval(switch)
 
 
 def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -> dict:
@@ -224,7 +235,7 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
     import gc
 
     gc.collect()
-    gc.freeze()  # four loops share this heap: no full collection rescans the start-up objects
+    gc.freeze()  # no full collection rescans the start-up objects during the run
     out: dict = {}
     threads = [threading.Thread(target=lambda: out.__setitem__("robot", robot.run()), daemon=True),
                threading.Thread(target=lambda: out.__setitem__("agent", agent.run()), daemon=True),

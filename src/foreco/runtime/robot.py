@@ -63,7 +63,13 @@ class RobotEmulator:
         self.transport, self._owns_transport = None, False
         if listen is not None:
             self.transport, self._owns_transport = as_transport(transport)
-            self.inbox = self.transport.inbox(listen, "executed", self.period_s, "robot.listen")
+            try:
+                self.inbox = self.transport.inbox(listen, "executed", self.period_s,
+                                                  "robot.listen")
+            except BaseException:
+                if self._owns_transport:
+                    self.transport.close()
+                raise
             self.address = bound_address(self.inbox)
         self._lock = threading.Lock()
         self._latest: tuple[int, np.ndarray] | None = None
@@ -94,6 +100,17 @@ class RobotEmulator:
 
     def run(self, duration_s: float | None = None) -> dict:
         """Emulate until :meth:`stop`, ``duration_s`` or the idle timeout; returns the record."""
+        try:
+            self._run(duration_s)
+        finally:
+            if self.inbox is not None:
+                self.inbox.close()
+                if self._owns_transport:
+                    self.transport.close()
+                    self._owns_transport = False
+        return self.record()
+
+    def _run(self, duration_s: float | None) -> None:
         end = None if duration_s is None else monotonic_ns() + int(duration_s * 1e9)
         schedule, k = None, 0
         idle_ns = int(self.idle_timeout_s * 1e9)
@@ -119,11 +136,6 @@ class RobotEmulator:
             else:
                 timeout = 0.1
             self._wait(timeout)
-        if self.inbox is not None:
-            self.inbox.close()
-            if self._owns_transport:
-                self.transport.close()
-        return self.record()
 
     def _wait(self, timeout: float) -> None:
         if self.inbox is None:

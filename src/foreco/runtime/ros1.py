@@ -24,9 +24,13 @@ emulator, ``topic_tools relay``) renumbers again, so ``header.seq`` cannot say w
 missing. ``header.stamp`` (the operator's send time, kept by relays) can: a command inbox numbers
 each message from its stamp on the sender's grid of periods (:class:`StampSequencer`: up to
 three quarters of a period of send lateness keeps a command's number). This needs a publisher
-that stamps its messages with the send time at a steady rate (``rospy.Rate`` is drift-free); a
+that stamps its messages with the send time (or the period's scheduled time) at a steady
+rate; the grid follows a phase that moves (``rospy.Rate`` re-anchors after an overrun). A
 message without a stamp is numbered from its receipt time instead (``counters["unstamped"]``),
-which keeps a stream usable but hides its network delay from the deadline rule. ROS 1 has no
+which keeps a wholly unstamped stream usable but hides its network delay from the deadline
+rule; mixing stamped and unstamped messages on one topic is not supported (the unstamped ones
+mostly land on a taken slot and are dropped as ``slot_conflict``). A stamp more than 10 s from
+the receiver's clock is refused (``bad_stamp``). ROS 1 has no
 authentication: a key file cannot be used with this transport.
 
 rospy is a Debian package (``python3-rospy``), not a PyPI one: when ``import rospy`` fails, the
@@ -37,6 +41,7 @@ inbox and outbox of a process (rospy allows one per process).
 
 from __future__ import annotations
 
+import collections
 import os
 import sys
 import threading
@@ -57,6 +62,10 @@ _INSTALL_HINT = ("apt-get install ros-core python3-rospy python3-sensor-msgs "
                  "python3-trajectory-msgs python3-std-msgs")
 _NODE_LOCK = threading.Lock()
 _CLOSE_LINGER_S = 0.25
+#: A stamp farther than this from the receiver's clock is refused (``bad_stamp``) before it is
+#: numbered: one wild stamp must not move the grid. Hosts need clocks synchronised this well.
+_MAX_STAMP_SKEW_NS = 10 * 10**9
+_MAX_NAME_LISTS = 64  # name lists remembered by a joint picker
 
 
 def import_rospy():
@@ -115,41 +124,50 @@ def _check_topic(address, name: str) -> str:
 class StampSequencer:
     """Sequence numbers from send stamps, on the sender's own grid of periods.
 
-    A command numbers ``origin + floor((stamp - epoch + early) / period)``: the grid is the
-    sender's schedule, ``epoch`` its earliest phase seen so far (the first stamp, lowered
-    whenever a command comes earlier in its period), and ``early`` (a quarter period) how much
-    earlier than that a command may come. Publishers send on their schedule or late (a
-    ``rospy.Rate`` loop sleeps until the period's start, then publishes), so the jitter is
-    one-sided and a command sent up to three quarters of a period late keeps its number.
-    ``origin`` (2**20) leaves room below for commands sent before the first one that arrived.
+    The first stamp anchors the grid and numbers ``origin`` (2**20, which leaves room below for
+    commands sent before it). A command numbers ``origin + floor((stamp - anchor - phase +
+    early) / period)``: ``phase`` is the earliest offset within its period among the last
+    ``window`` commands (so the grid follows a sender whose phase moves, as ``rospy.Rate`` does
+    when it re-anchors after an overrun), and ``early`` (a quarter period) how much earlier than
+    that a command may come. Senders publish on their schedule or late, so a command sent up
+    to three quarters of a period late keeps its number.
 
-    A command whose stamp is later than the newest numbered one but whose number is not higher
-    means the previous command came more than three quarters of a period late and took this
-    slot: :meth:`seq` returns None (dropped, counted ``slot_conflict``), because handing the
-    decoder a lower number with a later send time would read as a controller restart.
+    When a newer stamp yields a number that is not higher than the newest one, two cases:
+    at least a quarter period after the newest stamp, it is the next command (numbered one higher,
+    and the grid's phase follows it: a late first command, a phase shift); less than that, the
+    newest command came so late that it took this one's slot: :meth:`seq` returns None
+    (dropped, counted ``slot_conflict``), because a lower number with a later send time would
+    read as a controller restart to the decoder. Numbers never decrease with later stamps.
     """
 
     origin = 1 << 20
+    window = 50
 
     def __init__(self, period_s: float) -> None:
         self.period_ns = int(round(period_s * 1e9))
         self.early_ns = self.period_ns // 4
-        self.epoch_ns: int | None = None
+        self.anchor_ns: int | None = None
+        self._phases: collections.deque = collections.deque(maxlen=self.window)
         self._highest: tuple[int, int] | None = None  # (seq, stamp) of the newest numbered
 
     def seq(self, stamp_ns: int) -> int | None:
-        """The number of a command sent at ``stamp_ns``; None for a slot conflict."""
-        if self.epoch_ns is None:
-            self.epoch_ns = stamp_ns
-        steps = (stamp_ns - self.epoch_ns + self.early_ns) // self.period_ns
-        self.epoch_ns = min(self.epoch_ns, stamp_ns - steps * self.period_ns)
-        seq = max(0, self.origin + steps)
+        """The number of a command sent at ``stamp_ns``; None when it cannot have one."""
+        period = self.period_ns
+        if self.anchor_ns is None:
+            self.anchor_ns = stamp_ns
+        offset = stamp_ns - self.anchor_ns
+        phase = min(self._phases) if self._phases else 0
+        steps = (offset - phase + self.early_ns) // period
+        seq = self.origin + steps
         if self._highest is not None:
             top, top_stamp = self._highest
-            if seq <= top and stamp_ns > top_stamp:
-                return None
+            if stamp_ns <= top_stamp:  # sent before the newest (delayed on the way)
+                return seq if 0 <= seq < top else None
             if seq <= top:
-                return seq  # a delayed command, sent before the newest: the decoder's window
+                if stamp_ns - top_stamp < self.early_ns:
+                    return None
+                seq, steps = top + 1, top + 1 - self.origin
+        self._phases.append(offset - steps * period)
         self._highest = (seq, stamp_ns)
         return seq
 
@@ -169,6 +187,8 @@ class _JointPicker:
         key = tuple(names)
         index = self._cache.get(key, False)
         if index is False:
+            if len(self._cache) >= _MAX_NAME_LISTS:
+                self._cache.clear()
             where = {n: i for i, n in enumerate(key)}
             index = None if not all(n in where for n in self.joint_names) \
                 else np.array([where[n] for n in self.joint_names])
@@ -185,7 +205,8 @@ class _RosInbox(QueueInbox):
                  sequencer: StampSequencer | None) -> None:
         super().__init__(topic)
         self.counters.update(missing_joints=0, no_points=0, bad_message=0, unstamped=0,
-                             slot_conflict=0)
+                             slot_conflict=0, bad_stamp=0)
+        self._convert_lock = threading.Lock()  # rospy calls back on one thread per publisher
         self._picker = picker
         self._sequencer = sequencer
         self._count = 0
@@ -197,7 +218,8 @@ class _RosInbox(QueueInbox):
     def _on_message(self, message) -> None:
         received = monotonic_ns()
         try:
-            datagram = self._datagram(message)
+            with self._convert_lock:
+                datagram = self._datagram(message)
         except Exception:  # a message rospy deserialised but we cannot read: counted, dropped
             self.counters["bad_message"] += 1
             return
@@ -217,10 +239,14 @@ class _RosInbox(QueueInbox):
         if joints is None:
             self.counters["missing_joints"] += 1
             return None
-        stamp = message.header.stamp.to_nsec()
+        stamp, now = message.header.stamp.to_nsec(), time.time_ns()
         if stamp <= 0:
-            self.counters["unstamped"] += 1
-            stamp = time.time_ns()
+            if self._sequencer is not None:  # executed commands are unstamped by design
+                self.counters["unstamped"] += 1
+            stamp = now
+        elif abs(stamp - now) > _MAX_STAMP_SKEW_NS:
+            self.counters["bad_stamp"] += 1
+            return None
         if self._sequencer is not None:
             seq = self._sequencer.seq(stamp)
             if seq is None:
@@ -264,16 +290,16 @@ class _RosOutbox(Outbox):
         return JointTrajectory(joint_names=self._names, points=[point])  # stamp 0: start now
 
     def send(self, datagram: bytes) -> None:
-        try:
+        try:  # the Outbox contract: OSError, whatever rospy or the translation raised
             self._publisher.publish(self._message(datagram))
-        except self._rospy.ROSException as exc:
+        except Exception as exc:
             raise OSError(f"ROS publish on {self.address!r} failed: {exc}") from None
         self._last_publish = time.monotonic()
 
     def send_text(self, text: str) -> None:
         try:
             self._publisher.publish(self._types[3](data=text))
-        except self._rospy.ROSException as exc:
+        except Exception as exc:
             raise OSError(f"ROS publish on {self.address!r} failed: {exc}") from None
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:

@@ -138,8 +138,10 @@ class Inbox:
     address : str
         Printable address (``HOST:PORT``, key expression or topic).
     counters : dict of str to int
-        Transport-level drops: ``overflow`` (queue full), and for ROS the messages that could
-        not be turned into a datagram (``missing_joints``, ``no_points``, ``bad_message``).
+        Transport-level drops: ``overflow`` (queue full); Zenoh ``too_long`` (a payload larger
+        than any datagram); for ROS the messages that could not be turned into a datagram
+        (``missing_joints``, ``no_points``, ``bad_message``, ``bad_stamp``, ``slot_conflict``),
+        and ``unstamped`` (delivered, numbered from the receipt time).
     seq_origin : int
         Sequence number of the first command of a stream on this transport (ROS numbers
         commands from their stamps, from ``seq_origin`` up; see :mod:`foreco.runtime.ros1`).

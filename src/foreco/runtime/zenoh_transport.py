@@ -20,18 +20,26 @@ scouting is off too, so only the named endpoints are used. ``zenoh_mode = "clien
 
 Publishers are declared ``express`` (no batching: a command is sent when it is put, which is
 what a 20 ms control loop needs) with the ``DROP`` congestion control (a command that cannot be
-sent now is worth nothing later; the agent's deadline rule covers it).
+sent soon is worth nothing later; the agent's deadline rule covers it): a put waits up to 5 ms
+for room in a 16-batch transmission queue (Zenoh's defaults, 2 batches and 1 ms, dropped
+commands whenever the sending thread was a millisecond late on this 2-core machine).
 """
 
 from __future__ import annotations
 
 import json
+import time
 
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns
+from foreco.runtime.protocol import MAX_DATAGRAM_SIZE
 from foreco.runtime.transport import Outbox, QueueInbox, Transport, TransportConfig
 
 __all__ = ["ZenohTransport", "zenoh_config"]
+
+_CLOSE_LINGER_S = 0.2
+_TX_QUEUE_BATCHES = 16
+_DROP_WAIT_US = 5000
 
 
 def _zenoh():
@@ -51,6 +59,12 @@ def zenoh_config(config: TransportConfig) -> dict:
         "connect": {"endpoints": list(config.zenoh_connect)},
         "scouting": {"multicast": {"enabled": bool(config.zenoh_multicast)},
                      "gossip": {"enabled": False}},
+        # Zenoh's defaults (2 batches, drop after 1 ms) drop commands when the sending thread
+        # is a millisecond late, which a loaded 2-core host is; a put now waits up to a
+        # quarter of a 20 ms period for room in 16 batches, then the command is dropped
+        "transport": {"link": {"tx": {"queue": {
+            "size": {"data": _TX_QUEUE_BATCHES},
+            "congestion_control": {"drop": {"wait_before_drop": _DROP_WAIT_US}}}}}},
     }
 
 
@@ -65,6 +79,7 @@ def _check_key_expr(address, name: str) -> str:
 class _ZenohOutbox(Outbox):
     def __init__(self, session, key: str, zenoh) -> None:
         self.address = key
+        self._last_put = 0.0
         self._publisher = session.declare_publisher(
             key, express=True, congestion_control=zenoh.CongestionControl.DROP)
 
@@ -73,10 +88,9 @@ class _ZenohOutbox(Outbox):
             self._publisher.put(datagram)
         except Exception as exc:  # zenoh raises its own ZError on a closed session
             raise OSError(f"zenoh put on {self.address!r} failed: {exc}") from None
+        self._last_put = time.monotonic()
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:
-        import time
-
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             status = self._publisher.matching_status
@@ -86,6 +100,10 @@ class _ZenohOutbox(Outbox):
         return False
 
     def close(self) -> None:
+        # the session sends from its own threads: closing right after a put can lose it
+        linger = self._last_put + _CLOSE_LINGER_S - time.monotonic()
+        if linger > 0:
+            time.sleep(linger)
         try:
             self._publisher.undeclare()
         except Exception:
@@ -95,10 +113,21 @@ class _ZenohOutbox(Outbox):
 class _ZenohInbox(QueueInbox):
     def __init__(self, session, key: str) -> None:
         super().__init__(key)
-        put = self.put
-        # the callback runs on a Zenoh thread: stamp first, copy the payload, queue
-        self._subscriber = session.declare_subscriber(
-            key, lambda sample: put(sample.payload.to_bytes(), monotonic_ns()))
+        self.counters["too_long"] = 0
+        self._subscriber = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        # runs on a Zenoh thread: stamp first; refuse what no datagram can be before copying
+        # it, so a peer cannot fill the queue with large payloads
+        received = monotonic_ns()
+        try:
+            payload = sample.payload
+            if len(payload) > MAX_DATAGRAM_SIZE:
+                self.counters["too_long"] += 1
+                return
+            self.put(payload.to_bytes(), received)
+        except Exception:  # never let a sample take the callback thread down
+            self.counters["bad_message"] = self.counters.get("bad_message", 0) + 1
 
     def close(self) -> None:
         try:
