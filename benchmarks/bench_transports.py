@@ -16,7 +16,9 @@ operator). Per run:
 
 Ratios are transport / UDP (> 1: slower than UDP). Transports are run in turns (udp, zenoh,
 ros1, udp, ...) for ``--repeats`` rounds so that a slow phase of the machine hits all of them.
-ROS 1 needs ``roscore``: the benchmark starts its own on a free port of 127.0.0.1 (skipped with
+Before the runs, a 5 s probe measures how late a 1 ms sleep wakes in an idle process: the
+host's own noise (a quiet run of this machine: p99 1.2 ms, max 2.8 ms; a noisy one: p99 5.7 ms,
+max 102 ms), printed and saved with the results. ROS 1 needs ``roscore``: the benchmark starts its own on a free port of 127.0.0.1 (skipped with
 a message when ROS is not installed). Run: ``python benchmarks/bench_transports.py``
 (30 s per run); ``--json PATH`` writes the results with config, seed, platform and version.
 """
@@ -82,6 +84,30 @@ def stop_roscore(proc) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
 
 
+_PROBE = """
+import time
+gaps, last = [], time.monotonic()
+end = last + {seconds}
+while last < end:
+    time.sleep(0.001)
+    now = time.monotonic()
+    gaps.append(now - last)
+    last = now
+gaps.sort()
+print(gaps[int(len(gaps) * 0.99)] * 1e3, gaps[-1] * 1e3)
+"""
+
+
+def machine_noise(seconds: float = 5.0) -> dict:
+    """How late a 1 ms sleep wakes in an idle single-threaded process (p99, max in ms): the
+    machine's own scheduling noise, which no transport can beat; printed with the results so
+    runs on a quiet and on a noisy host can be told apart."""
+    out = subprocess.run([sys.executable, "-c", _PROBE.format(seconds=seconds)],
+                         capture_output=True, text=True, check=True).stdout.split()
+    return {"seconds": seconds, "sleep_1ms_p99_ms": float(out[0]),
+            "sleep_1ms_max_ms": float(out[1])}
+
+
 def _stats_us(values_ns) -> dict:
     values = np.asarray(values_ns, dtype=np.float64)
     p50, p99 = np.percentile(values, [50, 99]) / 1e3
@@ -118,6 +144,10 @@ def main(argv=None) -> int:
     setup = prepare_agent(AgentConfig(deadline_s=args.deadline_s))
     setup.forecaster = VAR(lags=5).fit(synthetic_operator("experienced", n_commands=20_000,
                                                           seed=args.seed))
+    noise = machine_noise()
+    print(f"machine noise: a 1 ms sleep in an idle process wakes up to "
+          f"{noise['sleep_1ms_p99_ms']:.1f} ms (p99), {noise['sleep_1ms_max_ms']:.1f} ms (max) "
+          f"after it was due", flush=True)
     kinds = [k for k in args.transports.split(",") if k]
     roscore, skipped = (None, None)
     if "ros1" in kinds:
@@ -149,7 +179,7 @@ def main(argv=None) -> int:
               "machine": platform.machine(), "cpus": os.cpu_count(), "seed": args.seed,
               "config": {**vars(args), "period_s": period, "link": link.to_dict(),
                          "model": "VAR(5), experienced operator, 20000 commands"},
-              "baseline": "udp", "skipped": skipped, "transports": {}}
+              "baseline": "udp", "skipped": skipped, "machine_noise": noise, "transports": {}}
     reference = runs.get("udp", [None])[0]
     for kind, items in runs.items():
         stats = _stats_us(np.concatenate([r["added_ns"] for r in items]))
