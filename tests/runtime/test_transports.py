@@ -319,3 +319,4 @@ def test_agent_toml_transport_table_and_cli_override(tmp_path):
     path.write_text('[agent]\ntransport = "ros2"\n')
     with pytest.raises(ConfigError, match="'transport' must be one of"):
         load_agent_config(path)
+

@@ -35,8 +35,8 @@ from typing import Callable
 import numpy as np
 
 from foreco.runtime.agent_config import AgentConfig, AgentSetup, prepare_agent
-from foreco.runtime.clock import (Schedule, lateness_percentiles_us, monotonic_ns,
-                                  wall_minus_monotonic_ns)
+from foreco.runtime.clock import (RecentSamples, Schedule, lateness_percentiles_us,
+                                  monotonic_ns, wall_minus_monotonic_ns)
 from foreco.runtime.protocol import Command, encode
 from foreco.runtime.telemetry import TickLog, write_json_atomic
 from foreco.runtime.transport import as_transport, bound_address
@@ -102,7 +102,7 @@ class Agent:
         self.received = 0
         self.ticks = 0
         self.status_counts: dict[str, int] = {}
-        self.lateness_ns: list[int] = []
+        self.lateness_ns = RecentSamples()  # bounded: an agent may tick for days
         self.agent_deadline_misses = 0
         self.robot_sent = 0
         self.sessions = 0

@@ -23,7 +23,8 @@ import time
 
 import numpy as np
 
-__all__ = ["Schedule", "lateness_percentiles_us", "sleep_until_ns", "wall_minus_monotonic_ns"]
+__all__ = ["RecentSamples", "Schedule", "lateness_percentiles_us", "sleep_until_ns",
+           "wall_minus_monotonic_ns"]
 
 monotonic_ns = time.monotonic_ns
 
@@ -87,9 +88,57 @@ class Schedule:
 
 
 def lateness_percentiles_us(lateness_ns) -> dict[str, float | None]:
-    """p50, p99 and max of tick lateness, in microseconds (None without ticks)."""
+    """p50, p99 and max of tick lateness, in microseconds (None without ticks).
+
+    ``lateness_ns`` is a sequence of ns, or a :class:`RecentSamples` (percentiles over the kept
+    samples, max over all).
+    """
+    overall_max = None
+    if isinstance(lateness_ns, RecentSamples):
+        overall_max, lateness_ns = lateness_ns.max, lateness_ns.values()
     values = np.asarray(lateness_ns, dtype=np.float64)
     if values.size == 0:
         return {"p50_us": None, "p99_us": None, "max_us": None}
     p50, p99 = np.percentile(values, [50, 99]) / 1e3
-    return {"p50_us": float(p50), "p99_us": float(p99), "max_us": float(values.max() / 1e3)}
+    top = values.max() if overall_max is None else overall_max
+    return {"p50_us": float(p50), "p99_us": float(p99), "max_us": float(top / 1e3)}
+
+
+class RecentSamples:
+    """The newest ``capacity`` integer samples in a fixed ring, plus the count and the maximum
+    of all of them: bounded memory for an agent that ticks for days (2**20 samples, 8 MiB, are
+    5.8 hours at 50 Hz; a Python list of every tick grew by about 36 bytes a tick).
+
+    Parameters
+    ----------
+    capacity : int
+        Samples kept, >= 1.
+    """
+
+    def __init__(self, capacity: int = 1 << 20) -> None:
+        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"'capacity' must be an int >= 1, got {capacity!r}")
+        self._buffer = np.zeros(capacity, dtype=np.int64)
+        self.count = 0
+        self.max: int | None = None
+
+    def append(self, value: int) -> None:
+        """Record one sample."""
+        self._buffer[self.count % self._buffer.size] = value
+        self.count += 1
+        if self.max is None or value > self.max:
+            self.max = int(value)
+
+    def values(self) -> np.ndarray:
+        """The kept samples, oldest first, ndarray of shape (min(count, capacity),)."""
+        n, size = self.count, self._buffer.size
+        if n <= size:
+            return self._buffer[:n].copy()
+        start = n % size
+        return np.concatenate([self._buffer[start:], self._buffer[:start]])
+
+    def __len__(self) -> int:
+        return min(self.count, self._buffer.size)
+
+    def __iter__(self):
+        return iter(self.values().tolist())
