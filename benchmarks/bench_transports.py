@@ -31,18 +31,11 @@ import os
 import platform
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 
 import numpy as np
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def start_roscore():
@@ -56,7 +49,9 @@ def start_roscore():
         import rosgraph
     except Exception as exc:  # ConfigError or ImportError: report and go on without ROS
         return None, f"rospy not importable: {exc}"
-    port = _free_port()
+    from foreco.runtime.net import free_tcp_port
+
+    port = free_tcp_port()
     os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1",
                       ROS_HOME=os.environ.get("ROS_HOME", "/tmp/foreco-bench-ros"))
     proc = subprocess.Popen(["roscore", "-p", str(port)], stdout=subprocess.DEVNULL,

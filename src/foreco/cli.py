@@ -187,10 +187,6 @@ def _address(given: str | None, kind: str, role: str, udp_default: str | None) -
     return default_address(kind, role)
 
 
-def _at(address) -> str:
-    return "%s:%d" % address if isinstance(address, tuple) else str(address)
-
-
 def _controller(args: argparse.Namespace) -> int:
     from foreco.runtime.controller import Controller, load_commands
     from foreco.runtime.protocol import load_key
@@ -234,7 +230,7 @@ def _link(args: argparse.Namespace) -> int:
     link = Link(config, target=_address(args.target, transport.kind, "commands", None),
                 listen=args.listen or "127.0.0.1:0", transport=transport)
     _on_signals(link.stop)
-    print(f"link: {args.mode} {_at(link.address)} -> {link.target}", flush=True)
+    print(f"link: {args.mode} {link.endpoint} -> {link.target}", flush=True)
     counts = link.run()
     print(f"link: {counts}")
     return 0
@@ -285,7 +281,7 @@ def _robot(args: argparse.Namespace) -> int:
     listen = _address(args.listen, transport.kind, "executed", "127.0.0.1:0")
     robot = RobotEmulator(listen, key=key, idle_timeout_s=args.idle_timeout, transport=transport)
     _on_signals(robot.stop)
-    print(f"robot: {transport.kind}, listening on {_at(robot.address)}", flush=True)
+    print(f"robot: {transport.kind}, listening on {robot.endpoint}", flush=True)
     record = robot.run(duration_s=args.duration)
     if args.output:
         save_joint_states(record, args.output)

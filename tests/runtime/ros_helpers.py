@@ -11,20 +11,15 @@ from __future__ import annotations
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import time
 
 import pytest
 
+from foreco.runtime.net import free_tcp_port
+
 ROS_PACKAGES = ("ros-core python3-rospy python3-sensor-msgs python3-trajectory-msgs "
                 "python3-std-msgs")
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def ros_env(port: int, home) -> dict:
@@ -46,7 +41,7 @@ def ros_master(tmp_path_factory):
         import rosgraph
     except (ConfigError, ImportError) as exc:
         pytest.skip(f"rospy is not importable: {exc}")
-    port = _free_port()
+    port = free_tcp_port()
     env = ros_env(port, tmp_path_factory.mktemp("ros_home"))
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from foreco.runtime.net import free_tcp_port
 from tests.runtime.live_helpers import (commands, key_file, model_file,  # noqa: F401
                                         read_json)
 
@@ -42,13 +43,6 @@ def _wait_for_line(proc: subprocess.Popen, words: str, timeout: float = 30.0) ->
     proc.kill()
     raise AssertionError(f"no {words!r} from {proc.args[3:]}: {proc.stderr.read()!r}")
 
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def test_agent_process_between_a_ros_teleop_node_and_the_niryo_topic(ros_master, tmp_path,
@@ -117,7 +111,7 @@ def test_agent_process_between_a_ros_teleop_node_and_the_niryo_topic(ros_master,
 
 
 def test_controller_agent_robot_processes_over_zenoh(tmp_path, key_file):
-    robot_port, agent_port = _free_port(), _free_port()
+    robot_port, agent_port = free_tcp_port(), free_tcp_port()
     robot_at, agent_at = f"tcp/127.0.0.1:{robot_port}", f"tcp/127.0.0.1:{agent_port}"
     states, summary_file = tmp_path / "states.npz", tmp_path / "summary.json"
     robot = _foreco("robot", "--transport", "zenoh", "--zenoh-listen", robot_at,

@@ -18,6 +18,7 @@ from foreco.runtime.link import LinkConfig
 from foreco.runtime.live import run_pipeline
 from foreco.runtime.protocol import Command, encode
 from foreco.runtime.transport import QueueInbox, TransportConfig, open_transport
+from foreco.runtime.net import free_tcp_port
 from tests.runtime.live_helpers import KEY, commands, key_file, model_file  # noqa: F401
 
 N = 150
@@ -84,7 +85,7 @@ def test_ros1_executes_the_udp_stream(udp_run, model_file, ros_master):
 def test_zenoh_forged_datagrams_are_rejected(model_file, key_file):
     """Zenoh carries the UDP protocol unchanged: an untrusted peer's samples are refused."""
     q = commands(40)
-    listen = f"tcp/127.0.0.1:{_free_port()}"
+    listen = f"tcp/127.0.0.1:{free_tcp_port()}"
     agent_side = open_transport(TransportConfig(kind="zenoh", zenoh_listen=(listen,)))
     attacker = open_transport(TransportConfig(kind="zenoh", zenoh_connect=(listen,)))
     executed = []
@@ -116,13 +117,6 @@ def test_zenoh_forged_datagrams_are_rejected(model_file, key_file):
     assert summary["received"] == 120, summary
     assert summary["rejections"] == {"bad_tag": 40, "missing_tag": 40}
 
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 # ------------------------------------------------------------------ ROS message translation

@@ -153,6 +153,7 @@ class Link:
             self._close()
             raise
         self.address = bound_address(self.inbox)
+        self.endpoint = self.inbox.address
         self.target = self.outbox.address
         self.counts = dict.fromkeys(("received", "forwarded", "delayed", "dropped",
                                      "passthrough"), 0)

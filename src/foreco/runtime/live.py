@@ -108,14 +108,6 @@ def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
                       f"gilbert or perfect")
 
 
-def _free_tcp_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 class _Wiring:
     """Transports and addresses of the four components of one run on one transport kind."""
 
@@ -131,7 +123,9 @@ class _Wiring:
                               "robot": "127.0.0.1:0"}
             return
         if kind == "zenoh":
-            ports = {name: _free_tcp_port() for name in ("link", "agent", "robot")}
+            from foreco.runtime.net import free_tcp_port
+
+            ports = {name: free_tcp_port() for name in ("link", "agent", "robot")}
             listen = {name: (f"tcp/127.0.0.1:{port}",) for name, port in ports.items()}
             dials = {"controller": "link", "link": "agent", "agent": "robot"}
             self.transports = {}
@@ -212,9 +206,8 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
     tr, where = wiring.transports, wiring.addresses
     robot = RobotEmulator(where["robot"], servo=servo, initial=commands[0],
                           idle_timeout_s=idle + 0.3, transport=tr["robot"])
-    robot_at = robot.address if wiring.kind != "udp" else "%s:%d" % robot.address
     cfg = dataclasses.replace(setup.config, transport=TransportConfig(kind=wiring.kind),
-                              listen=where["agent"], robot=robot_at, idle_timeout_s=idle,
+                              listen=where["agent"], robot=robot.endpoint, idle_timeout_s=idle,
                               exit_on_idle=True)
     executed, status = [], []
 
@@ -223,11 +216,9 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
         status.append(st.name)
 
     agent = Agent(dataclasses.replace(setup, config=cfg), sink=sink, transport=tr["agent"])
-    agent_at = agent.address if wiring.kind != "udp" else "%s:%d" % agent.address
-    link = Link(link_config, target=agent_at, listen=where["link"], delays_s=delays,
+    link = Link(link_config, target=agent.endpoint, listen=where["link"], delays_s=delays,
                 transport=tr["link"])
-    link_at = link.address if wiring.kind != "udp" else "%s:%d" % link.address
-    controller = Controller(commands, link_at, period_s=cfg.period_s, key=key,
+    controller = Controller(commands, link.endpoint, period_s=cfg.period_s, key=key,
                             transport=tr["controller"])
     # pub/sub transports drop what is published before the subscriber is connected
     agent.wait_ready()

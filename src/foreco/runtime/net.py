@@ -6,7 +6,7 @@ import socket
 
 from foreco.errors import ConfigError
 
-__all__ = ["bind_udp", "parse_endpoint", "format_endpoint"]
+__all__ = ["bind_udp", "format_endpoint", "free_tcp_port", "parse_endpoint"]
 
 #: Receive buffer asked for (the kernel caps it at ``net.core.rmem_max``).
 DEFAULT_RCVBUF = 4 * 1024 * 1024
@@ -49,6 +49,13 @@ def bind_udp(address: str | tuple = "127.0.0.1:0", rcvbuf: int = DEFAULT_RCVBUF,
         sock.close()
         raise ConfigError(f"cannot bind '{name}' to {host}:{port}: {exc.strerror or exc}") from None
     return sock
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` now (for a Zenoh endpoint or a ROS master on loopback)."""
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
 
 
 def udp_sender() -> socket.socket:

@@ -59,7 +59,7 @@ class RobotEmulator:
         self.initial = None if initial is None else np.asarray(initial, dtype=np.float64)
         self.idle_timeout_s = float(idle_timeout_s)
         self.inbox = None
-        self.address = None
+        self.address = self.endpoint = None
         self.transport, self._owns_transport = None, False
         if listen is not None:
             self.transport, self._owns_transport = as_transport(transport)
@@ -71,6 +71,7 @@ class RobotEmulator:
                     self.transport.close()
                 raise
             self.address = bound_address(self.inbox)
+            self.endpoint = self.inbox.address
         self._lock = threading.Lock()
         self._latest: tuple[int, np.ndarray] | None = None
         self._first_ns: int | None = None

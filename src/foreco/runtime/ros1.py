@@ -52,7 +52,8 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns
 from foreco.runtime.protocol import Command, encode, peek
-from foreco.runtime.transport import Outbox, QueueInbox, Transport, TransportConfig
+from foreco.runtime.transport import (Outbox, QueueInbox, Transport, TransportConfig, linger,
+                                      wait_until)
 
 __all__ = ["ROS_PYTHON_PATHS", "Ros1Transport", "StampSequencer", "import_rospy"]
 
@@ -303,19 +304,10 @@ class _RosOutbox(Outbox):
             raise OSError(f"ROS publish on {self.address!r} failed: {exc}") from None
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if self._publisher.get_num_connections() > 0:
-                return True
-            time.sleep(0.01)
-        return False
+        return wait_until(lambda: self._publisher.get_num_connections() > 0, timeout_s)
 
     def close(self) -> None:
-        # rospy publishes from a queue on its own thread: unregistering at once would drop the
-        # last messages still queued, so linger briefly after a recent publish
-        linger = self._last_publish + _CLOSE_LINGER_S - time.monotonic()
-        if linger > 0:
-            time.sleep(linger)
+        linger(self._last_publish, _CLOSE_LINGER_S)  # rospy publishes from its own queue
         self._publisher.unregister()
 
 

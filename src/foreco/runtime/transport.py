@@ -31,18 +31,18 @@ import collections
 import select
 import socket
 import threading
+import time
 from dataclasses import dataclass
 
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns
 from foreco.runtime.net import bind_udp, format_endpoint, parse_endpoint, udp_sender
 
-__all__ = ["CHANNELS", "NIRYO_JOINT_NAMES", "TRANSPORTS", "Inbox", "Outbox", "QueueInbox",
+__all__ = ["NIRYO_JOINT_NAMES", "TRANSPORTS", "Inbox", "Outbox", "QueueInbox",
            "Transport", "TransportConfig", "UdpTransport", "as_transport", "bound_address",
            "default_address", "open_transport"]
 
 TRANSPORTS = ("udp", "zenoh", "ros1")
-CHANNELS = ("commands", "executed", "text")
 
 #: Joint names of the Niryo One (niryo_one_ros), the ROS adapter's default.
 NIRYO_JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
@@ -163,6 +163,24 @@ class Inbox:
 
     def close(self) -> None:
         """Stop receiving."""
+
+
+def wait_until(condition, timeout_s: float, interval_s: float = 0.01) -> bool:
+    """Poll ``condition()`` until it is true (True) or ``timeout_s`` has passed (False)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if condition():
+            return True
+        time.sleep(interval_s)
+    return False
+
+
+def linger(last_send_s: float, linger_s: float) -> None:
+    """Sleep until ``linger_s`` after ``last_send_s`` (time.monotonic): pub/sub libraries send
+    from their own threads, and closing a publisher at once loses what is still queued."""
+    left = last_send_s + linger_s - time.monotonic()
+    if left > 0:
+        time.sleep(left)
 
 
 class Outbox:

@@ -33,7 +33,8 @@ import time
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns
 from foreco.runtime.protocol import MAX_DATAGRAM_SIZE
-from foreco.runtime.transport import Outbox, QueueInbox, Transport, TransportConfig
+from foreco.runtime.transport import (Outbox, QueueInbox, Transport, TransportConfig, linger,
+                                      wait_until)
 
 __all__ = ["ZenohTransport", "zenoh_config"]
 
@@ -91,19 +92,14 @@ class _ZenohOutbox(Outbox):
         self._last_put = time.monotonic()
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            status = self._publisher.matching_status
-            if bool(getattr(status, "matching", status)):
-                return True
-            time.sleep(0.01)
-        return False
+        def matching() -> bool:
+            status = self._publisher.matching_status  # a bool, or an object with .matching
+            return bool(getattr(status, "matching", status))
+
+        return wait_until(matching, timeout_s)
 
     def close(self) -> None:
-        # the session sends from its own threads: closing right after a put can lose it
-        linger = self._last_put + _CLOSE_LINGER_S - time.monotonic()
-        if linger > 0:
-            time.sleep(linger)
+        linger(self._last_put, _CLOSE_LINGER_S)  # the session sends from its own threads
         try:
             self._publisher.undeclare()
         except Exception:
