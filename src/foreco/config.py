@@ -39,8 +39,10 @@ def config_from_mapping(cls: type[C], values: Mapping[str, Any], where: str = "c
         raise ConfigError(f"{where}: {exc}") from exc
 
 
-def load_toml_config(cls: type[C], path: str | Path, section: str | None = None) -> C:
-    """Read ``cls`` from a TOML file (optionally from one ``[section]``)."""
+def load_toml_config(cls: type[C], path: str | Path, section: str | None = None,
+                     overrides: dict[str, Any] | None = None) -> C:
+    """Read ``cls`` from a TOML file (optionally from one ``[section]``); ``overrides`` (for
+    example command-line flags) replace the file's top-level values."""
     source = Path(path)
     try:
         data = tomllib.loads(source.read_text())
@@ -52,6 +54,8 @@ def load_toml_config(cls: type[C], path: str | Path, section: str | None = None)
         if section not in data:
             raise ConfigError(f"config file {str(source)!r} has no [{section}] section")
         data = data[section]
+    if overrides:
+        data = {**data, **overrides}
     return config_from_mapping(cls, data, where=str(source))
 
 
