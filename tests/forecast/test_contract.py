@@ -47,6 +47,47 @@ def test_fit_accepts_a_trajectory(model):
     np.testing.assert_array_equal(a, b)
 
 
+def segments_of(y: np.ndarray, period_s: float = 0.05) -> list[Trajectory]:
+    """Three segments of a recording: two long ones and one too short for any window."""
+    return [Trajectory(y[:450], period_s), Trajectory(y[450:800] + 0.07, period_s),
+            Trajectory(y[800:802], period_s)]
+
+
+def test_fit_accepts_a_list_of_segments(model, tmp_path):
+    y = smooth_stream(802)
+    assert model.fit(segments_of(y)) is model
+    assert model.n_features_ == 6 and model.period_s_ == 0.05
+    assert model.joint_names_ == tuple(f"joint_{k}" for k in range(1, 7))
+    summary = model.fit_summary_
+    assert (summary.n_segments, summary.segments_used, summary.left_out) == (3, 2, (2,))
+    assert (summary.commands_used, summary.commands_left_out) == (800, 2)
+    out = model.predict(y[:60], 4)
+    assert out.shape == (4, 6) and np.all(np.isfinite(out))
+    loaded = load_forecaster(model.save(tmp_path / "m.npz"))
+    assert loaded.period_s_ == 0.05 and loaded.fit_summary_ == summary
+    np.testing.assert_array_equal(loaded.predict(y[:60], 4), out)
+
+
+def test_fit_on_a_list_of_one_segment_equals_the_fit_on_the_stream(model):
+    y = smooth_stream(800)
+    a = model.fit([y]).predict(y[:50], 3)
+    b = make_forecaster(model.name, **FORECASTERS[model.name]).fit(y).predict(y[:50], 3)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_fit_on_segments_sees_no_join(model):
+    if model.name == "seq2seq":
+        pytest.skip("seq2seq validates on the last windows in time order, so the order of "
+                    "the segments matters by design")
+    y = smooth_stream(440)
+    first, second = y[:220], y[220:] + 0.3   # the join is a jump of 0.3 rad on every joint
+    forward = model.fit([first, second]).predict(y[:60], 3)
+    other = make_forecaster(model.name, **FORECASTERS[model.name])
+    # a model that learnt from windows across the join would see another jump in this order
+    np.testing.assert_allclose(other.fit([second, first]).predict(y[:60], 3), forward,
+                               rtol=0, atol=1e-9)
+
+
 def test_unfitted_predict_raises_naming_the_class(model):
     with pytest.raises(NotFittedError, match=type(model).__name__):
         model.predict(np.zeros((10, 6)))

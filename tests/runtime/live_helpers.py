@@ -57,7 +57,8 @@ class Pipeline:
         if link_config is not None:
             self.link = Link(link_config, target=target)
             target = self.link.address
-        self.controller = Controller(q, target, period_s=config.period_s, key=key)
+        # the agent's period: the config's, else its model file's (prepare_agent fills it in)
+        self.controller = Controller(q, target, period_s=self.agent.config.period_s, key=key)
 
     def run(self, during=None) -> dict:
         out = {}

@@ -1,6 +1,7 @@
 """Forecasters: one contract (:class:`Forecaster`), baselines and VAR."""
 
 from foreco.forecast.base import (
+    FitSummary,
     Forecaster,
     ForecastStream,
     check_is_fitted,
@@ -16,8 +17,8 @@ from foreco.forecast.smoothing import ExponentialSmoothing
 from foreco.forecast.var import VAR, companion_matrix, fit_var_ols, var_forecast
 
 __all__ = [
-    "ConstantVelocity", "ExponentialSmoothing", "Forecaster", "ForecastStream", "Hold",
-    "Kalman", "MovingAverage", "OnlineVAR", "Seq2Seq", "VAR",
+    "ConstantVelocity", "ExponentialSmoothing", "FitSummary", "Forecaster", "ForecastStream",
+    "Hold", "Kalman", "MovingAverage", "OnlineVAR", "Seq2Seq", "VAR",
     "check_is_fitted", "companion_matrix", "fit_var_ols", "load_forecaster",
     "make_forecaster", "registered_forecasters", "var_forecast",
 ]

@@ -3,18 +3,28 @@
 A forecaster learns from commands with ``fit(y)`` and predicts the next ``steps`` commands from
 the last ``lags`` ones with ``predict(history, steps)``, feeding its own forecasts back for
 ``steps > 1`` exactly as FoReCo does during a burst of missed commands.
+
+``fit`` takes one stream or a recording made of segments (episodes, runs between pauses): every
+model learns from windows inside each segment, pooled, never from a window across the join of
+two (a join is a jump no operator made). Segments too short for one window are left out and
+reported in ``fit_summary_``. A fitted model records the period and joint names of the
+:class:`~foreco.data.Trajectory` segments it learned from (``period_s_``, ``joint_names_``;
+None when it was fitted on bare arrays), and its ``.npz`` file keeps them, so that an agent
+can refuse a model trained at another period.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from foreco.data.trajectory import as_trajectory_array
+from foreco.data.trajectory import Trajectory, as_trajectory_array
 from foreco.errors import ConfigError, DataError, NotFittedError
 from foreco.fileio import atomic_open
 
@@ -54,14 +64,179 @@ def check_lags(lags: Any) -> int:
     return int(lags)
 
 
+def _is_segment_list(y: Any) -> bool:
+    """True if ``y`` is a list/tuple of segments (Trajectories or 2-D arrays), not rows."""
+    return isinstance(y, (list, tuple)) and len(y) > 0 and all(
+        isinstance(s, Trajectory) or np.ndim(s) == 2 for s in y)
+
+
+@dataclass(frozen=True)
+class TrainingSegments:
+    """Validated training data: float64 segments and what the Trajectories said about them.
+
+    Attributes
+    ----------
+    arrays : list of ndarray of shape (T_k, d)
+    labels : list of int
+        Each segment's number (its ``metadata["segment"]`` for a Trajectory that has one,
+        else its position in the input), for messages.
+    period_s : float or None
+        The segments' one period, None unless every segment is a Trajectory.
+    joint_names : tuple of str or None
+        Their joint names, None unless every segment is a Trajectory.
+    """
+
+    arrays: list
+    labels: list
+    period_s: float | None
+    joint_names: tuple[str, ...] | None
+
+
+def training_segments(y: Any, name: str = "y") -> TrainingSegments:
+    """Validate ``y`` (a Trajectory, an array_like (T, d), or a list/tuple of them) as segments.
+
+    Raises
+    ------
+    DataError
+        If a segment is not 2-D or holds NaN/inf, if the segments disagree on the number of
+        joints, or if Trajectory segments disagree on the period or the joint names.
+    """
+    items = list(y) if _is_segment_list(y) else [y]
+    single = len(items) == 1 and not _is_segment_list(y)
+    arrays, labels = [], []
+    for k, item in enumerate(items):
+        where = name if single else f"{name}[{k}]"
+        arrays.append(as_trajectory_array(item, where, min_rows=0))
+        label = item.metadata.get("segment", k) if isinstance(item, Trajectory) else k
+        labels.append(int(label) if isinstance(label, (int, np.integer)) else k)
+    d = arrays[0].shape[1]
+    for k, array in enumerate(arrays):
+        if array.shape[1] != d:
+            raise DataError(f"'{name}': segment {labels[k]} has {array.shape[1]} joints but "
+                            f"segment {labels[0]} has {d}")
+    period, names = None, None
+    if all(isinstance(item, Trajectory) for item in items):
+        period, names = float(items[0].period_s), tuple(items[0].joint_names)
+        for k, item in enumerate(items):
+            if not math.isclose(item.period_s, period, rel_tol=1e-9):
+                raise DataError(f"'{name}': segment {labels[k]} has period {item.period_s:g} s "
+                                f"but segment {labels[0]} has {period:g} s; resample them to "
+                                f"one period")
+            if tuple(item.joint_names) != names:
+                raise DataError(f"'{name}': segment {labels[k]} has joints "
+                                f"{list(item.joint_names)} but segment {labels[0]} has "
+                                f"{list(names)}")
+    return TrainingSegments(arrays, labels, period, names)
+
+
+def window_starts(segments: list[np.ndarray], lags: int, max_windows: int | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The segments stacked, and the start rows of their windows that stay inside a segment.
+
+    A window is R commands and the one after them (``stacked[s:s + R + 1]``); a segment of
+    T_k commands has T_k - R of them. With ``max_windows``, at most that many, evenly spaced
+    over all the windows in order (one segment: the same choice as over that segment alone).
+
+    Returns
+    -------
+    stacked : ndarray of shape (sum T_k, d)
+    starts : ndarray of int64, shape (N,)
+        Row in ``stacked`` of each window's first command, increasing.
+    """
+    lengths = np.array([len(s) for s in segments], dtype=np.int64)
+    counts = np.maximum(lengths - lags, 0)
+    first_row = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+    first_window = np.concatenate(([0], np.cumsum(counts)))
+    total = int(first_window[-1])
+    chosen = np.arange(total, dtype=np.int64)
+    if max_windows is not None and max_windows < total:
+        chosen = np.unique(np.linspace(0, total - 1, max_windows).round().astype(np.int64))
+    segment = np.searchsorted(first_window, chosen, side="right") - 1
+    stacked = segments[0] if len(segments) == 1 else np.vstack(segments)
+    return stacked, first_row[segment] + chosen - first_window[segment]
+
+
+@dataclass(frozen=True)
+class FitSummary:
+    """What a fit used (``Forecaster.fit_summary_``), saved with the model.
+
+    Attributes
+    ----------
+    n_segments : int
+        Segments given to ``fit``.
+    segments_used, commands_used : int
+        Segments long enough for a window, and their commands.
+    rows : int
+        Windows of R commands plus the next one inside the used segments (a VAR's lagged
+        rows): ``sum(T_k - R)``.
+    min_length : int
+        Shortest usable segment, R + 2 commands.
+    left_out : tuple of int
+        Numbers of the segments left out (shorter than ``min_length``).
+    commands_left_out : int
+    period_s : float or None
+        Period of the commands (None: bare arrays, unknown).
+    note : str
+        Anything model specific about what the fit used (empty for most models).
+    """
+
+    n_segments: int
+    segments_used: int
+    commands_used: int
+    rows: int
+    min_length: int
+    left_out: tuple[int, ...] = ()
+    commands_left_out: int = 0
+    period_s: float | None = None
+    note: str = ""
+
+    def describe(self) -> str:
+        """``55 segments, 10,600 commands (10,325 rows) at 66.67 ms; 2 segments (14 commands)
+        shorter than 7 left out``."""
+        def plural(n: int) -> str:
+            return f"{n} segment{'s' if n != 1 else ''}"
+
+        text = f"{plural(self.segments_used)}, {self.commands_used:,} commands ({self.rows:,} rows)"
+        if self.period_s is not None:
+            text += f" at {self.period_s * 1e3:.4g} ms"
+        if self.left_out:
+            shown = ", ".join(str(k) for k in self.left_out[:10])
+            more = f" and {len(self.left_out) - 10} more" if len(self.left_out) > 10 else ""
+            text += (f"; {plural(len(self.left_out))} ({self.commands_left_out:,} commands) "
+                     f"shorter than {self.min_length} left out (segment "
+                     f"{shown}{more})")
+        if self.note:
+            text += f"; {self.note}"
+        return text
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data."""
+        values = asdict(self)
+        values["left_out"] = list(self.left_out)
+        return values
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "FitSummary":
+        """Inverse of :meth:`to_dict`."""
+        return cls(**{**values, "left_out": tuple(values.get("left_out", ()))})
+
+
 class Forecaster:
     """Base class: subclasses set ``name``, store parameters in ``__init__`` and implement
-    ``_fit(y)`` and ``_predict_next(window)``.
+    ``_fit(y)`` (one segment) or ``_fit_segments(segments)`` (several), and
+    ``_predict_next(window)``.
 
     Attributes
     ----------
     n_features_ : int
         Number of joints d seen in ``fit`` (0 before fitting).
+    period_s_ : float or None
+        Period of the Trajectory segments the model was fitted on; None when it was fitted on
+        bare arrays or loaded from a file that does not record it (unknown).
+    joint_names_ : tuple of str or None
+        Their joint names, or None (unknown).
+    fit_summary_ : FitSummary or None
+        Segments and commands the fit used and left out (None: loaded from an old file).
     """
 
     name: ClassVar[str] = ""
@@ -73,6 +248,9 @@ class Forecaster:
     #: recovery core then calls :meth:`observe` on every on-time command (on its own copy)
     online: ClassVar[bool] = False
     n_features_: int = 0
+    period_s_: float | None = None
+    joint_names_: tuple[str, ...] | None = None
+    fit_summary_: FitSummary | None = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -90,11 +268,52 @@ class Forecaster:
         return {name: _plain(getattr(self, name)) for name in self._param_names}
 
     def fit(self, y: Any) -> "Forecaster":
-        """Learn from commands ``y`` (a Trajectory or array_like of shape (T, d)); return self."""
+        """Learn from commands ``y``; return self.
+
+        Parameters
+        ----------
+        y : Trajectory, array_like of shape (T, d), or a list/tuple of them
+            One stream, or the segments of a recording. The model learns from windows inside
+            each segment, pooled, never across the join of two segments. Segments shorter
+            than R + 2 commands give no window and are left out (see ``fit_summary_``).
+
+        Raises
+        ------
+        DataError
+            If no segment has R + 2 commands, or the segments disagree on the number of
+            joints (or, for Trajectories, on the period or the joint names).
+        """
         self._validate_params()
-        array = as_trajectory_array(y, "y", min_rows=self.history_length + 2)
-        self._fit(array)
-        self.n_features_ = int(array.shape[1])
+        min_len = self.history_length + 2
+        if not _is_segment_list(y):  # one stream: the message names its rows, as always
+            as_trajectory_array(y, "y", min_rows=min_len)
+        data = training_segments(y, "y")
+        used = [k for k, a in enumerate(data.arrays) if len(a) >= min_len]
+        if not used:
+            longest = max(len(a) for a in data.arrays)
+            raise DataError(f"'y': none of the {len(data.arrays)} segments is long enough to "
+                            f"fit {type(self).__name__} with R = {self.history_length}: each "
+                            f"needs at least {min_len} commands (R + 2), the longest has "
+                            f"{longest}")
+        arrays = [data.arrays[k] for k in used]
+        left = sorted(set(range(len(data.arrays))) - set(used))
+        lags = self.history_length
+        previous = self.fit_summary_
+        self.fit_summary_ = FitSummary(
+            n_segments=len(data.arrays), segments_used=len(arrays),
+            commands_used=int(sum(len(a) for a in arrays)),
+            rows=int(sum(len(a) - lags for a in arrays)), min_length=min_len,
+            left_out=tuple(data.labels[k] for k in left),
+            commands_left_out=int(sum(len(data.arrays[k]) for k in left)),
+            period_s=data.period_s)
+        try:
+            self._fit_segments(arrays)
+        except BaseException:
+            self.fit_summary_ = previous
+            raise
+        self.n_features_ = int(arrays[0].shape[1])
+        self.period_s_ = data.period_s
+        self.joint_names_ = data.joint_names
         return self
 
     def predict(self, history: Any, steps: int = 1) -> np.ndarray:
@@ -171,7 +390,27 @@ class Forecaster:
         check_lags(getattr(self, "lags", 1))
 
     def _fit(self, y: np.ndarray) -> None:
-        """Learn from validated float64 (T, d) commands."""
+        """Learn from validated float64 (T, d) commands (one segment)."""
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
+        """Learn from validated float64 segments, each (T_k, d) with T_k >= R + 2.
+
+        The default fits one segment with :meth:`_fit`; a model that learns nothing (no
+        ``_fit`` of its own) accepts any number. Models that learn from several segments
+        override this, using windows inside each segment only.
+        """
+        if len(segments) == 1:
+            self._fit(segments[0])
+        elif type(self)._fit is not Forecaster._fit:
+            raise NotImplementedError(f"{type(self).__name__} cannot fit on several segments: "
+                                      f"it must override _fit_segments")
+
+    def _note_fit(self, note: str) -> None:
+        """Add a model-specific remark to ``fit_summary_`` (called from a fit hook)."""
+        if self.fit_summary_ is not None:
+            from dataclasses import replace
+
+            self.fit_summary_ = replace(self.fit_summary_, note=note)
 
     def _predict_next(self, window: np.ndarray) -> np.ndarray:
         """One-step forecast from the last R commands, window of shape (R, d) -> (d,).
@@ -208,6 +447,9 @@ class Forecaster:
             "class": self.name,
             "params": self.get_params(),
             "n_features": self.n_features_,
+            "period_s": self.period_s_,
+            "joint_names": None if self.joint_names_ is None else list(self.joint_names_),
+            "fit_summary": None if self.fit_summary_ is None else self.fit_summary_.to_dict(),
             "foreco_version": __version__,
         }
         arrays = {f"state_{k}": np.asarray(getattr(self, k)) for k in self._state_names}
@@ -253,6 +495,8 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
         model.n_features_ = int(header["n_features"])
     except (TypeError, ValueError) as exc:
         raise DataError(f"model file {str(source)!r} has invalid parameters: {exc}") from exc
+    model.period_s_, model.joint_names_, model.fit_summary_ = _training_record(
+        header, model.n_features_, str(source))
     missing = sorted(set(cls._state_names) - set(state))
     if missing:
         raise DataError(f"model file {str(source)!r} lacks the learned arrays {missing}")
@@ -266,6 +510,34 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
         setattr(model, key, state[key])
     model._after_load()
     return model
+
+
+def _training_record(header: dict[str, Any], d: int, source: str
+                     ) -> tuple[float | None, tuple[str, ...] | None, FitSummary | None]:
+    """Period, joint names and fit summary of a model file's header (missing: unknown)."""
+    period = header.get("period_s")
+    if period is not None:
+        if isinstance(period, bool) or not isinstance(period, (int, float)) \
+                or not math.isfinite(period) or period <= 0:
+            raise DataError(f"model file {source!r}: 'period_s' must be a number > 0 or null, "
+                            f"got {period!r}")
+        period = float(period)
+    names = header.get("joint_names")
+    if names is not None:
+        if not isinstance(names, list) or len(names) != d \
+                or not all(isinstance(n, str) for n in names):
+            raise DataError(f"model file {source!r}: 'joint_names' must be {d} names, "
+                            f"got {names!r}")
+        names = tuple(names)
+    summary = header.get("fit_summary")
+    try:
+        if summary is not None:
+            if not isinstance(summary, dict):
+                raise TypeError(f"expected a table, got {summary!r}")
+            summary = FitSummary.from_dict(summary)
+    except TypeError as exc:
+        raise DataError(f"model file {source!r}: 'fit_summary' is invalid: {exc}") from None
+    return period, names, summary
 
 
 class ForecastStream:

@@ -33,7 +33,8 @@ filter's mean recursion on the R unit impulses at once, cached, and used by ``_p
 compiled recovery kernel.
 
 Fit. ``fit`` chooses each joint's ``noise_ratio`` minimising the one-step-ahead mean squared
-error of that forecast over at most ``max_windows`` evenly spaced windows of the training data,
+error of that forecast over at most ``max_windows`` evenly spaced windows of the training data
+(windows inside each segment, pooled: :func:`~foreco.forecast.base.window_starts`),
 by a bounded 1-D search in ``log10`` of the dimensionless ratio ``q T^4 / r`` over
 :data:`RATIO_SEARCH_BOUNDS` (scipy.optimize.minimize_scalar, method ``"bounded"``). Small ratios
 make the filter a least-squares quadratic fit over the whole window, extrapolated one step;
@@ -50,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from foreco.errors import ConfigError, DataError
-from foreco.forecast.base import Forecaster
+from foreco.forecast.base import Forecaster, window_starts
 from foreco.forecast.perjoint import PerJointLinear
 
 #: prior variance scale of velocity (times T^2) and acceleration (times T^4), in units of r
@@ -200,10 +201,11 @@ class Kalman(PerJointLinear, Forecaster):
 
     # -- fit --------------------------------------------------------------------------------
     def _fit(self, y: np.ndarray) -> None:
+        self._fit_segments([y])
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
         lags = int(self.lags)
-        n_windows = len(y) - lags
-        starts = np.unique(np.linspace(0, n_windows - 1, min(int(self.max_windows), n_windows))
-                           .round().astype(np.int64))
+        y, starts = window_starts(segments, lags, int(self.max_windows))
         offsets = np.arange(lags + 1)
         scaled = np.empty(y.shape[1])
         for j in range(y.shape[1]):

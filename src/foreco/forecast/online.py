@@ -31,7 +31,7 @@ from scipy import linalg
 
 from foreco.errors import ConfigError, DataError
 from foreco.forecast.base import Forecaster, check_is_fitted, check_lags
-from foreco.forecast.var import fit_var_ols, lagged_design
+from foreco.forecast.var import fit_var_ols, pooled_lagged_design
 
 #: with forgetting < 1, ``P`` grows by ``1 / lam`` per update along directions the commands do
 #: not excite (a robot standing still): "covariance wind-up", which ends in huge gains or
@@ -112,9 +112,13 @@ class OnlineVAR(Forecaster):
 
     # -- fit / load ------------------------------------------------------------------------
     def _fit(self, y: np.ndarray) -> None:
-        lags, d = int(self.lags), y.shape[1]
-        self.coef_, self.intercept_ = fit_var_ols(y, lags, "c")
-        Z, _ = lagged_design(y, lags, "c")
+        self._fit_segments([y])
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
+        """OLS on the lagged rows inside each segment, pooled; ``P_`` from the same rows."""
+        lags, d = int(self.lags), segments[0].shape[1]
+        self.coef_, self.intercept_ = fit_var_ols(segments, lags, "c")
+        Z, _ = pooled_lagged_design(segments, lags, "c")
         gram = Z.T @ Z
         ridge = float(self.regularisation) * float(np.mean(np.diag(gram)))
         self.P_ = _inverse_gram(gram, ridge)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from foreco.errors import ConfigError, DataError
-from foreco.forecast.base import Forecaster, check_lags
+from foreco.forecast.base import Forecaster, check_lags, window_starts
 
 _ACTIVATIONS = ("relu", "tanh")
 _INPUTS = ("commands+offsets", "commands")
@@ -180,7 +180,8 @@ class Seq2Seq(Forecaster):
         Seeds the weight initialisation and the shuffling: same seed and data, same weights.
         The global torch random state is left as it was.
     max_windows : int or None
-        Train on at most this many windows, evenly spaced over the stream (None: all T - R).
+        Train on at most this many windows, evenly spaced over the windows inside the segments
+        (None: all, ``sum(T_k - R)``).
     show_progress : bool
         Show a progress bar over the epochs with the train/validation loss.
 
@@ -266,19 +267,22 @@ class Seq2Seq(Forecaster):
 
     # -- training ---------------------------------------------------------------------
     def _fit(self, y: np.ndarray) -> None:
+        self._fit_segments([y])
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
+        """Normalisation over all segments' commands (changes within segments); training
+        windows inside each segment, pooled in time order (the validation part is the last
+        windows, i.e. the last segments)."""
         torch = _import_torch()
         lags = int(self.lags)
-        d = y.shape[1]
+        d = segments[0].shape[1]
+        max_windows = None if self.max_windows is None else int(self.max_windows)
+        # window s holds commands s .. s+R-1 of the stacked segments and predicts s+R
+        y, starts = window_starts(segments, lags, max_windows)
         self.mean_ = y.mean(axis=0)
         self.scale_ = np.maximum(y.std(axis=0), _SCALE_FLOOR)
-        self.delta_scale_ = np.maximum(np.diff(y, axis=0).std(axis=0), _SCALE_FLOOR)
-
-        # window i holds commands i .. i+R-1 and predicts command i+R
-        n_windows = len(y) - lags
-        starts = np.arange(n_windows)
-        if self.max_windows is not None and int(self.max_windows) < n_windows:
-            starts = np.unique(np.linspace(0, n_windows - 1, int(self.max_windows)).round()
-                               .astype(np.int64))
+        steps = np.vstack([np.diff(s, axis=0) for s in segments])
+        self.delta_scale_ = np.maximum(steps.std(axis=0), _SCALE_FLOOR)
         windows = np.lib.stride_tricks.sliding_window_view(y, lags, axis=0)[starts]
         x = self._features(windows.transpose(0, 2, 1)).astype(np.float32)
         target = (y[starts + lags] - y[starts + lags - 1]) / self.delta_scale_

@@ -28,6 +28,20 @@ starting points tripled the fit time at 20000 commands and found the same optimu
 and noisy test series. statsmodels is imported only there (``pip install 'foreco[stats]'``).
 A joint that never moves in the training data fits every parameter value exactly; it gets
 :data:`CONSTANT_JOINT_PARAMS`.
+
+Fit on several segments. statsmodels fits one series, and the series made by joining the
+segments would teach it the jump at every join, so on a recording of several segments ``fit``
+estimates ``(alpha, beta, phi)`` per joint itself, by least squares of the forecast the model
+makes: the one-step error of the R-window forecast ``w(alpha, beta, phi) @ window`` over every
+window inside the segments, pooled (as :class:`~foreco.forecast.kalman.Kalman` does), within
+the same bounds (``beta = alpha * ratio``, ``0 <= ratio <= 1``), by ``scipy.optimize.minimize``
+(L-BFGS-B) from the best point of a small grid (:data:`START_GRID`). The segments are used in
+time order up to ``max_train`` commands; when those lie inside the first segment, the fit is
+statsmodels' on them, as for one stream. The pooled fit needs no statsmodels. The two estimates
+differ: statsmodels' scores the recursion over the whole series from an estimated initial
+state, the pooled one the model's own R-window forecast. Measured on the Piper recording (R = 6,
+43 training episodes, one-step RMSE over the 12 test episodes): pooled 0.01243 rad,
+statsmodels on the longest episode alone 0.01242, statsmodels on the episodes joined 0.01270.
 """
 
 from __future__ import annotations
@@ -37,12 +51,16 @@ from typing import Any
 import numpy as np
 
 from foreco.errors import ConfigError, DataError
-from foreco.forecast.base import Forecaster
+from foreco.forecast.base import Forecaster, window_starts
 from foreco.forecast.perjoint import PerJointLinear
 
 #: (alpha, beta, phi) of a joint that is constant in the training data: statsmodels' upper
 #: bounds, what it estimates on smooth noise-free motion
 CONSTANT_JOINT_PARAMS = (1.0, 1.0, 0.995)
+#: bounds of the damping phi (statsmodels')
+PHI_BOUNDS = (0.8, 0.995)
+#: starting grid of the multi-segment fit: alpha, beta / alpha, phi
+START_GRID = ((0.1, 0.5, 0.9, 1.0), (0.05, 0.5, 1.0), (0.8, 0.9, 0.98))
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -98,6 +116,37 @@ def holt_weights(lags: int, alpha: float, beta: float, phi: float) -> np.ndarray
     return level + phi * trend
 
 
+def fit_window_forecast(rows: np.ndarray, lags: int) -> tuple[float, float, float]:
+    """``(alpha, beta, phi)`` minimising the squared one-step error of the R-window forecast.
+
+    Parameters
+    ----------
+    rows : ndarray of shape (N, R + 1)
+        One joint's windows (R commands) followed by the command to forecast.
+    lags : int
+        R.
+    """
+    from scipy.optimize import minimize
+
+    # the weights sum to 1: forecasting the change from the last command is the same forecast
+    # with less cancellation
+    rows = rows - rows[:, lags - 1:lags]
+    windows, target = rows[:, :lags], rows[:, lags]
+    unit = float(target @ target) or 1.0  # scale the loss to O(1) for the optimiser
+
+    def loss(x: np.ndarray) -> float:
+        alpha, ratio, phi = x
+        err = windows @ holt_weights(lags, alpha, alpha * ratio, phi) - target
+        return float(err @ err) / unit
+
+    grid = [np.array(point) for point in
+            np.stack(np.meshgrid(*START_GRID, indexing="ij"), -1).reshape(-1, 3)]
+    start = min(grid, key=loss)
+    best = minimize(loss, start, method="L-BFGS-B", bounds=[(0.0, 1.0), (0.0, 1.0), PHI_BOUNDS])
+    alpha, ratio, phi = best.x if best.fun <= loss(start) else start
+    return float(alpha), float(alpha * ratio), float(phi)
+
+
 class ExponentialSmoothing(PerJointLinear, Forecaster):
     """Per-joint additive damped-trend Holt smoothing over the last R commands.
 
@@ -108,7 +157,8 @@ class ExponentialSmoothing(PerJointLinear, Forecaster):
     lags : int
         History length R (>= 2: the initial trend is the first difference).
     max_train : int
-        ``fit`` estimates the parameters on the first ``max_train`` training commands.
+        ``fit`` estimates the parameters on the first ``max_train`` training commands (in
+        time order over the segments).
 
     Attributes
     ----------
@@ -142,6 +192,9 @@ class ExponentialSmoothing(PerJointLinear, Forecaster):
             raise ConfigError("ExponentialSmoothing.fit needs statsmodels, which is not "
                               "installed: pip install 'foreco[stats]'") from exc
         train = y[:int(self.max_train)]
+        if len(y) > len(train):
+            self._note_fit(f"parameters estimated on the first {len(train):,} commands "
+                           f"(max_train)")
         params = np.empty((y.shape[1], 3))
         for j in range(y.shape[1]):
             series = train[:, j]
@@ -151,6 +204,35 @@ class ExponentialSmoothing(PerJointLinear, Forecaster):
             result = HoltWinters(series, trend="add", damped_trend=True).fit(use_brute=False)
             params[j] = (result.params["smoothing_level"], result.params["smoothing_trend"],
                          result.params["damping_trend"])
+        self._set_params(params)
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
+        lags, budget = int(self.lags), int(self.max_train)
+        used = []
+        for seg in segments:  # in time order, up to max_train commands
+            if budget < lags + 1:
+                break
+            used.append(seg[:budget])
+            budget -= len(used[-1])
+        if len(used) == 1:  # the first max_train commands lie inside one segment
+            self._fit(segments[0])
+            return
+        n_used = sum(len(s) for s in used)
+        if n_used < sum(len(s) for s in segments):
+            self._note_fit(f"parameters estimated on the first {n_used:,} commands "
+                           f"(max_train), in {len(used)} segments")
+        y, starts = window_starts(used, lags)
+        offsets = np.arange(lags + 1)
+        params = np.empty((y.shape[1], 3))
+        for j in range(y.shape[1]):
+            rows = y[starts[:, None] + offsets, j]
+            if np.all(rows == rows[:, :1]):  # never moves inside a segment
+                params[j] = CONSTANT_JOINT_PARAMS
+            else:
+                params[j] = fit_window_forecast(rows, lags)
+        self._set_params(params)
+
+    def _set_params(self, params: np.ndarray) -> None:
         # statsmodels' optimiser keeps to its bounds; clip only its last-ulp excursions
         self.alpha_ = np.clip(params[:, 0], 0.0, 1.0)
         self.beta_ = np.clip(params[:, 1], 0.0, 1.0)

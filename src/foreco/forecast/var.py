@@ -1,11 +1,15 @@
 """Vector autoregression fitted by ordinary least squares (the paper's FoReCo model).
 
-``y_t = intercept + sum_{l=1..R} coef[l-1] @ y_{t-l}``, statsmodels' convention. The fit solves
+``y_t = intercept + sum_{l=1..R} coef[l-1] @ y_{t-l}``, statsmodels' convention. On a recording
+of several segments the fit is the least squares on the lagged rows inside each segment, pooled
+(:func:`pooled_lagged_design`), never on a row that spans a join. The fit solves
 the normal equations by Cholesky with one step of iterative refinement, which keeps the
 coefficients equal to statsmodels' QR/pinv solution to ~1e-10 while being several times faster.
 """
 
 from __future__ import annotations
+
+from typing import Sequence
 
 import numpy as np
 from scipy import linalg
@@ -46,12 +50,48 @@ def lagged_design(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarra
     return Z, y[lags:]
 
 
-def fit_var_ols(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarray, np.ndarray]:
+def pooled_lagged_design(segments: Sequence[np.ndarray], lags: int, trend: str = "c"
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Design matrix and targets of a VAR(R) fitted on several segments: the lagged rows of
+    each segment (:func:`lagged_design`), stacked. No row spans the join of two segments;
+    a segment of R commands or fewer gives no row.
+
+    Parameters
+    ----------
+    segments : sequence of ndarray of shape (T_k, d)
+    lags : int
+    trend : {"c", "n"}
+
+    Returns
+    -------
+    Z : ndarray of shape (sum_k max(T_k - R, 0), [1 +] R * d)
+    Y : ndarray of shape (sum_k max(T_k - R, 0), d)
+    """
+    if len(segments) == 1:
+        return lagged_design(segments[0], lags, trend)
+    d = segments[0].shape[1]
+    k = 0 if trend == "n" else 1
+    n_rows = sum(max(len(s) - lags, 0) for s in segments)
+    Z, Y = np.empty((n_rows, k + lags * d)), np.empty((n_rows, d))
+    row = 0
+    for seg in segments:
+        if len(seg) <= lags:
+            continue
+        z, y = lagged_design(seg, lags, trend)
+        Z[row:row + len(z)], Y[row:row + len(z)] = z, y
+        row += len(z)
+    return Z, Y
+
+
+def fit_var_ols(y: np.ndarray | Sequence[np.ndarray], lags: int, trend: str = "c"
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares VAR(R) coefficients.
 
     Parameters
     ----------
-    y : ndarray of shape (T, d)
+    y : ndarray of shape (T, d), or a sequence of such segments (T_k, d)
+        With segments, the fit is the least squares on the lagged rows inside each segment,
+        pooled (:func:`pooled_lagged_design`): the model never learns the jump at a join.
     lags : int
     trend : {"c", "n"}
 
@@ -62,14 +102,25 @@ def fit_var_ols(y: np.ndarray, lags: int, trend: str = "c") -> tuple[np.ndarray,
     intercept : ndarray of shape (d,)
         Zero when ``trend="n"``.
     """
-    y = as_trajectory_array(y, "y", min_rows=lags + 2)
     lags = check_lags(lags)
     if trend not in _TRENDS:
         raise ConfigError(f"'trend' must be one of {_TRENDS}, got {trend!r}")
-    d = y.shape[1]
-    Z, Y = lagged_design(y, lags, trend)
+    if isinstance(y, (list, tuple)) and y and all(np.ndim(s) == 2 for s in y):
+        segments = [as_trajectory_array(s, f"y[{k}]") for k, s in enumerate(y)]
+        if len({s.shape[1] for s in segments}) != 1:
+            raise DataError(f"'y': segments have different numbers of joints "
+                            f"{sorted({s.shape[1] for s in segments})}")
+    else:
+        segments = [as_trajectory_array(y, "y", min_rows=lags + 2)]
+    d = segments[0].shape[1]
+    Z, Y = pooled_lagged_design(segments, lags, trend)
     if Z.shape[0] < Z.shape[1]:
-        raise DataError(f"VAR({lags}) needs more than {Z.shape[1] + lags} commands, got {len(y)}")
+        if len(segments) == 1:
+            raise DataError(f"VAR({lags}) needs more than {Z.shape[1] + lags} commands, "
+                            f"got {len(segments[0])}")
+        raise DataError(f"VAR({lags}) needs at least {Z.shape[1]} lagged rows, got {Z.shape[0]} "
+                        f"from {len(segments)} segments (a segment of T commands gives "
+                        f"T - {lags})")
     params = _solve_least_squares(Z, Y)
     k = 0 if trend == "n" else 1
     intercept = params[0].copy() if k else np.zeros(d)
@@ -178,7 +229,10 @@ class VAR(Forecaster):
             raise ConfigError(f"'trend' must be one of {_TRENDS}, got {self.trend!r}")
 
     def _fit(self, y: np.ndarray) -> None:
-        self.coef_, self.intercept_ = fit_var_ols(y, self.lags, self.trend)
+        self._fit_segments([y])
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
+        self.coef_, self.intercept_ = fit_var_ols(segments, self.lags, self.trend)
         self._after_load()
 
     def _after_load(self) -> None:

@@ -34,6 +34,7 @@ from typing import Callable
 
 import numpy as np
 
+from foreco.errors import ConfigError
 from foreco.runtime.agent_config import AgentConfig, AgentSetup, prepare_agent
 from foreco.runtime.clock import (RecentSamples, Schedule, lateness_percentiles_us,
                                   monotonic_ns, wall_minus_monotonic_ns)
@@ -75,7 +76,11 @@ class Agent:
 
         # imported now, not at the first command: an import holds the GIL for tens of ms
         self._core_class = RecoveryCore
+        # every start-up check (model file, its period and joints, keys, policy) before any work
         setup = config if isinstance(config, AgentSetup) else prepare_agent(config)
+        if setup.config.period_s is None:
+            raise ConfigError("'agent.period_s' is not set: build the AgentSetup with "
+                              "prepare_agent, which takes it from the model file")
         self.setup = setup
         self.config = cfg = setup.config
         self.decoder = setup.decoder
@@ -317,6 +322,7 @@ class Agent:
             "endpoint": self.endpoint,
             "policy": self.setup.policy.label(),
             "forecaster": repr(self.setup.forecaster),
+            "warnings": list(self.setup.warnings),
             "authenticated": self.setup.key is not None,
             "ticks": self.ticks,
             **statuses,

@@ -3,7 +3,14 @@
 Everything that can be wrong is found by :func:`prepare_agent` before the agent binds its
 socket, and raised as a :class:`~foreco.errors.ConfigError` naming the field and the value:
 a missing or corrupt model file, a bad key file, an unknown policy switch, a model for another
-number of joints.
+number of joints, a model trained at another period.
+
+The period. A model file written by ``foreco train`` records the period of the commands it
+was trained on. Without ``period_s`` the agent runs at that period (0.02 s for Hold, or for a
+model file that does not record one); with it, a model trained at another period (relative
+difference above 1e-6) is refused. A model that does not record its period (fitted on bare
+arrays, or an older file) is accepted with a warning, printed and kept in
+``AgentSetup.warnings``.
 
 TOML (``foreco agent --config agent.toml``; CLI flags override)::
 
@@ -12,7 +19,7 @@ TOML (``foreco agent --config agent.toml``; CLI flags override)::
     listen = "127.0.0.1:9001"      # where commands arrive (from the link or the controller)
     robot = "127.0.0.1:9002"       # where executed commands go (omit: nowhere)
     status = "127.0.0.1:9003"      # one status line per tick (omit: none)
-    period_s = 0.02
+    period_s = 0.02                # omit: the model file's period (else 0.02)
     model_file = "var5.npz"        # omit: Hold (the stock robot)
     key_file = "agent.key"         # omit: no authentication
     log_file = "ticks.csv"
@@ -40,7 +47,9 @@ On ROS 1 (see :mod:`foreco.runtime.ros1`)::
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import math
+import sys
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -48,7 +57,13 @@ import numpy as np
 from foreco.errors import ConfigError, ForecoError
 from foreco.runtime.transport import TransportConfig, default_address
 
-__all__ = ["AgentConfig", "AgentSetup", "load_agent_config", "prepare_agent"]
+__all__ = ["AgentConfig", "AgentSetup", "DEFAULT_PERIOD_S", "check_model_period",
+           "load_agent_config", "prepare_agent"]
+
+#: Omega when neither the configuration nor the model file gives one (the paper's 50 Hz)
+DEFAULT_PERIOD_S = 0.02
+#: relative tolerance between the agent's period and the model file's
+PERIOD_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -71,13 +86,15 @@ class AgentConfig:
         ``telemetry_interval_s``, are published (omit: not published).
     joint_count : int
         d of every command.
-    period_s : float
-        Omega.
+    period_s : float, optional
+        Omega. Default: the period the model file was trained at, else
+        :data:`DEFAULT_PERIOD_S`; :func:`prepare_agent` fills it in.
     deadline_s : float, optional
         A command is on time iff it arrives within this after its send time (default: one
         period, the paper's tau = 0).
     model_file : str, optional
-        Forecaster saved with ``foreco train`` (default: Hold, the stock robot).
+        Forecaster saved with ``foreco train`` (default: Hold, the stock robot). It must
+        forecast ``joint_count`` joints and have been trained at ``period_s``.
     key_file : str, optional
         HMAC key file; with it every command must be authenticated.
     robot_key_file : str, optional
@@ -115,7 +132,7 @@ class AgentConfig:
     status: str | None = None
     telemetry: str | None = None
     joint_count: int = 6
-    period_s: float = 0.02
+    period_s: float | None = None
     deadline_s: float | None = None
     model_file: str | None = None
     key_file: str | None = None
@@ -135,6 +152,8 @@ class AgentConfig:
         object.__setattr__(self, "transport", _transport_config(self.transport))
         for name in ("period_s", "idle_timeout_s", "flush_interval_s", "telemetry_interval_s"):
             value = getattr(self, name)
+            if name == "period_s" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not np.isfinite(value) or value <= 0:
                 raise ConfigError(f"'agent.{name}' must be a number > 0, got {value!r}")
@@ -200,7 +219,11 @@ def load_agent_config(path=None, **overrides: Any) -> AgentConfig:
 
 @dataclass
 class AgentSetup:
-    """What :func:`prepare_agent` loaded: the forecaster, keys, policy and decoder."""
+    """What :func:`prepare_agent` loaded: the forecaster, keys, policy and decoder.
+
+    ``config`` is the configuration with ``period_s`` filled in; ``warnings`` holds what the
+    start-up checks accepted but the operator should know (also printed to stderr).
+    """
 
     config: AgentConfig
     forecaster: Any
@@ -208,6 +231,44 @@ class AgentSetup:
     key: bytes | None
     robot_key: bytes | None
     decoder: Any
+    warnings: list[str] = field(default_factory=list)
+
+
+def check_model_period(forecaster: Any, period_s: float | None, model_file: str
+                       ) -> tuple[float, str]:
+    """The agent's period for a model, and a warning ("" if none).
+
+    Parameters
+    ----------
+    forecaster : Forecaster
+        Loaded from ``model_file``; its ``period_s_`` is the period it was trained at (None:
+        unknown).
+    period_s : float or None
+        The agent's configured period (None: take the model's).
+
+    Raises
+    ------
+    ConfigError
+        If both are known and differ by more than :data:`PERIOD_RTOL` (relative).
+    """
+    trained = getattr(forecaster, "period_s_", None)
+    if period_s is None:
+        if trained is not None:
+            return float(trained), ""
+        period_s = DEFAULT_PERIOD_S
+    if trained is None:
+        return float(period_s), (f"'agent.model_file' = {model_file!r} does not record the "
+                                 f"period it was trained at; running it at "
+                                 f"{period_s * 1e3:g} ms, which must be its training period "
+                                 f"(train it again with 'foreco train' to record it)")
+    if not math.isclose(float(trained), float(period_s), rel_tol=PERIOD_RTOL, abs_tol=0.0):
+        raise ConfigError(f"'agent.model_file' = {model_file!r} was trained at a period of "
+                          f"{trained * 1e3:g} ms ({trained!r} s), but 'agent.period_s' is "
+                          f"{period_s * 1e3:g} ms ({period_s!r} s): its forecasts would be for "
+                          f"another command rate; train a model at {period_s * 1e3:g} ms "
+                          f"('foreco train DATA --period-ms {period_s * 1e3:g}') or run the "
+                          f"agent at {trained * 1e3:g} ms")
+    return float(period_s), ""
 
 
 def _hold(d: int):
@@ -221,6 +282,7 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
     from foreco.recovery import policy_from_mapping
     from foreco.runtime.protocol import Decoder, load_key
 
+    notes: list[str] = []
     if config.model_file:
         from foreco.forecast.base import load_forecaster
 
@@ -235,8 +297,15 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
             raise ConfigError(f"'agent.model_file' = {config.model_file!r} forecasts "
                               f"{forecaster.n_features_} joints, 'agent.joint_count' is "
                               f"{config.joint_count}")
+        period, note = check_model_period(forecaster, config.period_s, config.model_file)
+        notes += [note] if note else []
+        note = _check_model_joint_names(forecaster, config)
+        notes += [note] if note else []
     else:
         forecaster = _hold(config.joint_count)
+        period = DEFAULT_PERIOD_S if config.period_s is None else config.period_s
+    if period != config.period_s:
+        config = dataclasses.replace(config, period_s=period)
     try:
         policy = policy_from_mapping(config.policy)
         policy.check_joints(config.joint_count)
@@ -255,4 +324,17 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
         if robot.n_joints == config.joint_count:
             limits = robot
     decoder = Decoder(config.joint_count, key=key, limits=limits)
-    return AgentSetup(config, forecaster, policy, key, robot_key, decoder)
+    for note in notes:  # once every check has passed
+        print(f"foreco agent: warning: {note}", file=sys.stderr, flush=True)
+    return AgentSetup(config, forecaster, policy, key, robot_key, decoder, notes)
+
+
+def _check_model_joint_names(forecaster: Any, config: AgentConfig) -> str:
+    """A warning when the model's joint names and the ROS joint names are both known and
+    differ (names differ between recordings and drivers, so this is not refused)."""
+    trained = getattr(forecaster, "joint_names_", None)
+    names = tuple(config.transport.ros_joint_names) if config.transport.kind == "ros1" else ()
+    if trained is None or not names or tuple(trained) == names:
+        return ""
+    return (f"'agent.model_file' = {config.model_file!r} was trained on joints "
+            f"{list(trained)}, the agent's are {list(names)}; they are matched by position")
