@@ -353,6 +353,7 @@ def test_import_foreco_does_not_import_rosbags():
 # -- command line -----------------------------------------------------------------------------
 def test_cli_import_bag_round_trip(tmp_path, capsys):
     from foreco.cli import main
+    from foreco.data import load_recording
 
     q = motion(30)
     stamps = every(10) + every(20, start=T0 + 2000 * MS)
@@ -361,15 +362,21 @@ def test_cli_import_bag_round_trip(tmp_path, capsys):
     assert main(["data", "import-bag", str(path), "--topic", "/joint_states", "--joints", "c,a",
                  "-o", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "wrote 20 commands (0.40 s at 0.02 s, joints c,a; segment 2 of 2)" in printed
-    assert "1 shorter segment(s) not written" in printed
-    back = load_trajectory(out)
-    np.testing.assert_allclose(back.q, q[10:, [2, 0]], atol=1e-12)
-    assert back.period_s == 0.02 and back.joint_names == ("c", "a")
-    assert back.metadata["topic"] == "/joint_states" and back.metadata["segment"] == 1
+    # every segment goes into the one file (no longer only the longest)
+    assert "wrote 2 segments, 30 commands at 20 ms, 0.6 s of motion over 2.4 s (joints c,a)" \
+        in printed
+    back = load_recording(out)
+    assert [len(s) for s in back] == [10, 20]
+    np.testing.assert_allclose(np.vstack([s.q for s in back]), q[:, [2, 0]], atol=1e-12)
+    assert all(s.period_s == 0.02 and s.joint_names == ("c", "a") for s in back)
+    assert back[1].metadata["topic"] == "/joint_states" and back[1].metadata["segment"] == 1
+    assert back[1].metadata["start_time_s"] == pytest.approx(2.0, abs=1e-9)
+    assert back[1].metadata["imported_from"] == str(path)
 
+    # the deprecated --all-segments still writes one file per segment, and says so
     assert main(["data", "import-bag", str(path), "--topic", "/joint_states", "--all-segments",
                  "-o", str(tmp_path / "all.npz")]) == 0
+    assert "--all-segments is deprecated" in capsys.readouterr().err
     first = load_trajectory(tmp_path / "all-000.npz")
     second = load_trajectory(tmp_path / "all-001.npz")
     np.testing.assert_allclose(first.q, q[:10], atol=1e-12)

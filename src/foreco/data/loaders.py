@@ -1,4 +1,4 @@
-"""Loading and saving trajectories: Niryo lab logs, generic CSV, NumPy and Parquet files.
+"""Loading trajectories and recordings: Niryo lab logs, generic CSV, NumPy and Parquet files.
 
 Every loader validates what it reads and raises :class:`~foreco.errors.DataError` naming the
 file, the row (1-based data row, header excluded, with the file line for CSV) and the column:
@@ -12,26 +12,35 @@ Gaps (two consecutive time stamps more than ``max_gap_periods`` periods apart) a
 bridged silently: :func:`load_niryo_log` splits the log at them, :func:`load_csv` and
 :func:`load_parquet` split at them on request (``split_gaps=True``) and otherwise record them
 in the metadata (``gaps``, ``longest_gap_s``, ...), which :func:`~foreco.data.check_quality`
-reports.
+reports. A ``segment`` column (a file written by :func:`~foreco.data.save_recording`) gives
+the segment boundaries.
+
+Time stamps are never rewritten silently: a stream or segment whose stamps are not on a
+uniform grid is resampled on its real stamps (the grid rule, :mod:`foreco.data._stamps`).
+
+Saving lives in :mod:`foreco.data.saving` (``save_trajectory`` is importable from here too).
 """
 
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Callable, Literal, Mapping, Sequence, overload
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from foreco.data._show import show
-from foreco.data.resample import resample_times
+from foreco.data._columns import (_TIME_UNITS, _Columns, _check_gap_args, _check_joint_args,
+                                  _csv_columns, _gripper, _infer_period, _joint_matrix,
+                                  _parquet_columns, _times_s)
+from foreco.data._show import positive_number, show
+from foreco.data._stamps import (EXACT_GRID_TOLERANCE, NIRYO_GRID_TOLERANCE,
+                                 check_grid_tolerance, gap_record, on_stamps)
+from foreco.data.saving import _GRIPPER_COLUMNS, SEGMENT_COLUMN, save_trajectory
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError, DataError
-from foreco.fileio import atomic_open
 
 __all__ = [
     "load_array",
@@ -42,187 +51,44 @@ __all__ = [
     "save_trajectory",
 ]
 
-_TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
-_GRIPPER_COLUMNS = ("gripper", "gripper_state")
-_GRIPPER_WORDS = {"open": 0.0, "opened": 0.0, "close": 1.0, "closed": 1.0}
 _NIRYO_JOINTS = tuple(f"joint_{k}" for k in range(1, 7))
-_META_KEY = b"foreco"
 
 
-# -- column access --------------------------------------------------------------------------
-class _Columns:
-    """Named columns of one file; ``numbers(name)`` validates and converts one column."""
-
-    def __init__(self, path: Path, names: Sequence[str], n_rows: int,
-                 raw: Callable[[str], Any], line_of: Callable[[int], str]) -> None:
-        self.path, self.names, self.n_rows = path, list(names), n_rows
-        self._raw, self._line_of = raw, line_of
-
-    def where(self, row: int, name: str) -> str:
-        """``"file: row r (line l), column 'c'"`` for 0-based data row ``row``."""
-        return f"{self.path}: row {row + 1}{self._line_of(row)}, column '{name}'"
-
-    def require(self, names: Sequence[str]) -> None:
-        for name in names:
-            if name not in self.names:
-                raise DataError(f"{self.path}: missing column '{name}' (columns: {self.names})")
-
-    def cells(self, name: str) -> Any:
-        self.require([name])
-        return self._raw(name)
-
-    def numbers(self, name: str, integer: bool = False) -> np.ndarray:
-        cells = self.cells(name)
-        if isinstance(cells, np.ndarray) and cells.dtype.kind in "fiub":
-            values = cells.astype(np.int64 if integer and cells.dtype.kind in "iub" else np.float64)
-        else:
-            values = None
-            if integer:
-                try:
-                    values = np.array(cells, dtype=np.int64)
-                except (TypeError, ValueError, OverflowError):
-                    values = None
-            if values is None:
-                try:
-                    values = np.array(cells, dtype=np.float64)
-                except (TypeError, ValueError):
-                    for row, cell in enumerate(cells):
-                        try:
-                            float(cell)
-                        except (TypeError, ValueError):
-                            raise DataError(f"{self.where(row, name)}: {cell!r} is not a number") from None
-                    raise
-        if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
-            row = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise DataError(f"{self.where(row, name)}: value {show(values[row])} is not finite")
-        return values
-
-
-def _csv_columns(path: Path) -> _Columns:
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle)
-        header: list[str] | None = None
-        rows: list[list[str]] = []
-        lines: list[int] = []
-        for fields in reader:
-            if not fields or all(not f.strip() for f in fields):
-                continue
-            if header is None:
-                header = [f.strip() for f in fields]
-                continue
-            if len(fields) != len(header):
-                raise DataError(f"{path}: row {len(rows) + 1} (line {reader.line_num}) has "
-                                f"{len(fields)} fields, the header has {len(header)}")
-            rows.append(fields)
-            lines.append(reader.line_num)
-    if header is None:
-        raise DataError(f"{path}: the file is empty (no header, no data rows)")
-    if not rows:
-        raise DataError(f"{path}: no data rows after the header")
-    duplicated = sorted({n for n in header if header.count(n) > 1})
-    if duplicated:
-        raise DataError(f"{path}: duplicated column name(s) {duplicated} in the header")
-    index = {name: k for k, name in enumerate(header)}
-    return _Columns(path, header, len(rows),
-                    lambda name: [r[index[name]].strip() for r in rows],
-                    lambda row: f" (line {lines[row]})")
-
-
-def _parquet_columns(path: Path) -> tuple[_Columns, dict[str, Any] | None]:
-    try:
-        import pyarrow.parquet as pq
-    except ImportError as error:  # pragma: no cover - pyarrow is a test dependency
-        raise ImportError("reading Parquet needs pyarrow: pip install 'foreco[io]' "
-                          f"(or pyarrow) to load {path}") from error
-    try:
-        table = pq.read_table(path)
-    except OSError as error:
-        raise DataError(f"{path}: not a readable Parquet file ({error})") from None
-    if table.num_rows == 0:
-        raise DataError(f"{path}: no data rows")
-
-    def raw(name: str) -> np.ndarray:
-        column = table.column(name)
-        if column.null_count:
-            row = int(np.flatnonzero(np.asarray(column.is_null()))[0])
-            raise DataError(f"{path}: row {row + 1}, column '{name}': missing value (null)")
-        values = column.to_numpy()
-        if values.dtype.kind not in "fiub":
-            raise DataError(f"{path}: column '{name}' has type {column.type}, expected numbers")
-        return values
-
-    stored = None
-    meta = table.schema.metadata or {}
-    if _META_KEY in meta:
-        stored = json.loads(meta[_META_KEY].decode())
-    return _Columns(path, table.column_names, table.num_rows, raw, lambda row: ""), stored
-
-
-# -- shared helpers -------------------------------------------------------------------------
-def _times_s(columns: _Columns, name: str, unit: str) -> tuple[np.ndarray, np.ndarray]:
-    """Time column in seconds from its first value (strictly increasing), and its intervals.
-
-    Intervals are taken before the conversion to seconds, so integer nanosecond stamps give
-    exact intervals.
-    """
-    if unit not in _TIME_UNITS:
-        raise ConfigError(f"'time_unit' must be one of {sorted(_TIME_UNITS)}, got {show(unit)}")
-    raw = columns.numbers(name, integer=True)
-    steps = np.diff(raw)
-    if np.any(steps <= 0):
-        row = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise DataError(f"{columns.where(row, name)}: time {show(raw[row])} is not after the "
-                        f"previous row's {show(raw[row - 1])} (time must increase)")
-    scale = _TIME_UNITS[unit]
-    return (raw - raw[0]).astype(np.float64) * scale, steps.astype(np.float64) * scale
-
-
-def _infer_period(intervals: np.ndarray, columns: _Columns, name: str) -> float:
-    if intervals.size < 1:
-        raise DataError(f"{columns.path}: column '{name}' has a single row; at least 2 rows are "
-                        "needed to infer the period")
-    return float(f"{float(np.median(intervals)):.12g}")
-
-
-def _gripper(columns: _Columns, name: str) -> tuple[np.ndarray, dict[str, float] | None]:
-    """Gripper column as 0.0 (open) / 1.0 (closed), and the mapping used when not 0/1."""
-    cells = columns.cells(name)
-    if not isinstance(cells, np.ndarray):
-        words = [str(c).lower() for c in cells]
-        if all(w in _GRIPPER_WORDS for w in words):
-            return np.array([_GRIPPER_WORDS[w] for w in words]), None
-    values = columns.numbers(name)
-    states = np.unique(values)
-    if np.all(np.isin(states, (0.0, 1.0))):
-        return values, None
-    if states.size > 2:
-        raise DataError(f"{columns.path}: column '{name}' must hold two gripper states, found "
-                        f"{states.size}: {states[:5].tolist()}")
-    mapping = {repr(float(s)): float(k) for k, s in enumerate(states)}
-    return (values == states[-1]).astype(np.float64) if states.size == 2 else np.zeros_like(values), mapping
-
-
-def _joint_matrix(columns: _Columns, names: Sequence[str]) -> np.ndarray:
-    return np.column_stack([columns.numbers(n) for n in names]) if names else \
-        np.zeros((columns.n_rows, 0))
-
-
-def _uniform(times: np.ndarray, intervals: np.ndarray, q: np.ndarray, gripper: np.ndarray | None,
-             period: float, names: Sequence[str], metadata: dict[str, Any]) -> Trajectory:
-    """Rows at ``times`` (from 0) as a Trajectory, resampled to ``period`` when not uniform."""
-    if intervals.size and np.max(np.abs(intervals - period)) > 1e-6 * period:
-        q, gripper = resample_times(times, q, period, gripper)
+# -- segments and the grid rule -------------------------------------------------------------
+def _uniform(times: np.ndarray, q: np.ndarray, gripper: np.ndarray | None, period: float,
+             names: Sequence[str], metadata: dict[str, Any], tolerance: float) -> Trajectory:
+    """Rows at ``times`` (from 0) as a Trajectory at ``period``, by the grid rule (``_stamps``)."""
+    q, gripper, info = on_stamps(times, q, gripper, period, tolerance)
+    metadata.update(info)
+    if info.get("resampled_on_stamps"):
         metadata["resampled_to_median_period"] = True
-        metadata["n_source_rows"] = int(times.size)
     return Trajectory(q, period, tuple(names), gripper, metadata)
 
 
-def _table_trajectory(columns: _Columns, time_column: str, joint_columns: Sequence[str] | None,
-                      time_unit: str, n_joints: int | None, source_format: str,
-                      max_gap_periods: float, split_gaps: bool) -> Trajectory | list[Trajectory]:
-    columns.require([time_column])
+def _declared_starts(columns: _Columns) -> tuple[np.ndarray, np.ndarray]:
+    """The ``segment`` column, and the rows (0-based, row 0 excluded) where a segment begins."""
+    values = columns.numbers(SEGMENT_COLUMN, integer=True)
+    if values.dtype.kind == "f" and np.any(values != np.round(values)):
+        row = int(np.flatnonzero(values != np.round(values))[0])
+        raise DataError(f"{columns.where(row, SEGMENT_COLUMN)}: {show(values[row])} is not an "
+                        "integer segment number")
+    starts = np.flatnonzero(np.diff(values) != 0) + 1
+    seen: dict[Any, int] = {}
+    for row in np.concatenate(([0], starts)):
+        value = values[row].item()
+        if value in seen:
+            raise DataError(f"{columns.where(int(row), SEGMENT_COLUMN)}: segment {show(value)} "
+                            f"starts again (it began at row {seen[value] + 1}); the rows of a "
+                            "segment must be contiguous")
+        seen[value] = int(row)
+    return values, starts
+
+
+def _joint_names(columns: _Columns, time_column: str, joint_columns: Sequence[str] | None,
+                 n_joints: int | None, declared: bool) -> list[str]:
     if joint_columns is None:
-        joint_columns = [c for c in columns.names if c != time_column and c not in _GRIPPER_COLUMNS]
+        skip = {time_column, *_GRIPPER_COLUMNS, *([SEGMENT_COLUMN] if declared else [])}
+        joint_columns = [c for c in columns.names if c not in skip]
     else:
         joint_columns = list(joint_columns)
         columns.require(joint_columns)
@@ -232,88 +98,101 @@ def _table_trajectory(columns: _Columns, time_column: str, joint_columns: Sequen
     if n_joints is not None and len(joint_columns) != n_joints:
         raise DataError(f"{columns.path}: expected {n_joints} joint columns, found "
                         f"{len(joint_columns)}: {joint_columns}")
+    return joint_columns
+
+
+def _table_trajectory(columns: _Columns, time_column: str, joint_columns: Sequence[str] | None,
+                      time_unit: str, n_joints: int | None, source_format: str,
+                      max_gap_periods: float, split_gaps: bool, tolerance: float
+                      ) -> Trajectory | list[Trajectory]:
+    columns.require([time_column])
+    declared = SEGMENT_COLUMN in columns.names and SEGMENT_COLUMN != time_column and \
+        (joint_columns is None or SEGMENT_COLUMN not in joint_columns)
+    joint_columns = _joint_names(columns, time_column, joint_columns, n_joints, declared)
     times, intervals = _times_s(columns, time_column, time_unit)
     q = _joint_matrix(columns, joint_columns)
     gripper_name = next((c for c in _GRIPPER_COLUMNS if c in columns.names), None)
-    gripper, mapping = _gripper(columns, gripper_name) if gripper_name else (None, None)
-    period = _infer_period(intervals, columns, time_column)
-    after_gap = np.flatnonzero(intervals > max_gap_periods * period) + 1   # rows that follow a gap
+    gripper, mapping = (_gripper(columns, gripper_name, as_written=declared) if gripper_name
+                        else (None, None))
+    values, starts = _declared_starts(columns) if declared else (None, np.zeros(0, np.int64))
+    inside = np.ones(intervals.size, dtype=bool)           # intervals inside a declared segment
+    inside[starts - 1] = False
+    period = _infer_period(intervals[inside] if inside.any() else intervals, columns, time_column)
+    after_gap = np.flatnonzero(inside & (intervals > max_gap_periods * period)) + 1
     metadata: dict[str, Any] = {"source": str(columns.path), "format": source_format,
                                 "max_gap_periods": max_gap_periods}
     if mapping:
         metadata["gripper_mapping"] = mapping
-    if not split_gaps:
-        gaps = intervals[after_gap - 1]
-        metadata.update(gaps=int(gaps.size), longest_gap_s=float(gaps.max(initial=0.0)),
-                        total_gap_s=float(gaps.sum()), gap_rows=[int(r) + 1 for r in after_gap])
-        if gaps.size:
-            metadata["gaps_interpolated"] = True
-        return _uniform(times, intervals, q, gripper, period, joint_columns, metadata)
-    bounds = np.concatenate(([0], after_gap, [times.size]))
+    if not declared and not split_gaps:
+        metadata.update(gap_record(intervals, after_gap))
+        return _uniform(times, q, gripper, period, joint_columns, metadata, tolerance)
+    cuts = np.union1d(starts, after_gap) if split_gaps else starts
+    bounds = np.concatenate(([0], cuts, [times.size])).astype(np.int64)
+    origin = float(columns.numbers(time_column, integer=True)[0]) * _TIME_UNITS[time_unit] \
+        if declared else 0.0
     segments = []
     for k, (start, stop) in enumerate(zip(bounds[:-1], bounds[1:])):
         seg_meta = {**metadata, "segment": k, "n_segments": int(bounds.size - 1),
-                    "start_time_s": float(times[start]),
+                    "start_time_s": origin + float(times[start]),
                     "gap_before_s": float(intervals[start - 1]) if start else 0.0,
                     "first_row": int(start) + 1}
-        segments.append(_uniform(times[start:stop] - times[start], intervals[start:stop - 1],
-                                 q[start:stop], None if gripper is None else gripper[start:stop],
-                                 period, joint_columns, seg_meta))
+        if declared:
+            seg_meta["declared_segment"] = values[start].item()
+            if not split_gaps:
+                inner = after_gap[(after_gap > start) & (after_gap < stop)] - start
+                seg_meta.update(gap_record(intervals[start:stop - 1], inner, int(start)))
+        segments.append(_uniform(times[start:stop] - times[start], q[start:stop],
+                                 None if gripper is None else gripper[start:stop],
+                                 period, joint_columns, seg_meta, tolerance))
     return segments
 
-
-def _check_gap_args(max_gap_periods: Any, split_gaps: Any = False) -> float:
-    try:
-        threshold = float(max_gap_periods)
-    except (TypeError, ValueError):
-        threshold = math.nan
-    if isinstance(max_gap_periods, bool) or not math.isfinite(threshold) or threshold <= 0:
-        raise ConfigError(f"'max_gap_periods' must be a finite number > 0, got {show(max_gap_periods)}")
-    if not isinstance(split_gaps, (bool, np.bool_)):
-        raise ConfigError(f"'split_gaps' must be True or False, got {show(split_gaps)}")
-    return threshold
-
-
-def _check_joint_args(n_joints: Any) -> int | None:
-    if n_joints is None:
-        return None
-    if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) or n_joints < 1:
-        raise ConfigError(f"'n_joints' must be an int >= 1 or None, got {show(n_joints)}")
-    return int(n_joints)
 
 
 # -- public loaders -------------------------------------------------------------------------
 def load_niryo_log(path: str | os.PathLike, period_s: float | None = None,
-                   max_gap_periods: float = 5.0, n_joints: int | None = None) -> list[Trajectory]:
+                   max_gap_periods: float = 5.0, n_joints: int | None = None, *,
+                   grid_tolerance: float = NIRYO_GRID_TOLERANCE) -> list[Trajectory]:
     """Load a Niryo One lab log (joystick commands) as contiguous segments.
 
     The CSV has columns ``timestamp`` (ns), ``event``, ``hw_timestamp`` (ns), ``cmd_speed(s)``,
     ``joint_1`` .. ``joint_6`` (rad) and ``gripper_state``; only ``timestamp``, the joints and
     ``gripper_state`` are used. Commands are sent only while the stick moves, so the log is
-    split wherever two consecutive time stamps are more than ``max_gap_periods`` periods apart.
+    split wherever two consecutive time stamps are more than ``max_gap_periods`` log periods
+    (the median interval) apart.
+
+    Inside a segment the real stamps are used, at any period (the grid rule of
+    :mod:`foreco.data._stamps`): a segment whose intervals all lie within ``grid_tolerance``
+    log periods of the log period keeps its commands as sent, one per period (the spread is the
+    sender's clock); a segment with a longer or shorter interval (the stick resting for less
+    than the gap threshold) is resampled on its stamps to the log period, so a 0.5 s wait stays
+    0.5 s. ``period_s`` resamples every segment on its stamps.
 
     Parameters
     ----------
     path : path-like
     period_s : float, optional
         Resample every segment to this period (joints linear, gripper held). By default each
-        segment keeps its commands as they are, at the log's own period (the median interval
-        between consecutive time stamps).
+        segment is at the log's own period.
     max_gap_periods : float
-        Gap threshold in periods.
+        Gap threshold in log periods.
     n_joints : int, optional
         Expected number of joints; a Niryo One log has 6, any other value is rejected.
+    grid_tolerance : float
+        Share of the log period an interval may be off and still count as one period (0.25).
 
     Returns
     -------
     list of Trajectory
         Segments in time order, each with ``q`` of shape (T_i, 6) and a 0/1 gripper; metadata
-        ``source``, ``segment``, ``start_time_s`` (from the first command), ``gap_before_s`` and
-        ``log_period_s``.
+        ``source``, ``segment``, ``n_segments``, ``start_time_s`` (from the first command),
+        ``gap_before_s``, ``log_period_s``, ``first_row``, ``off_grid_intervals`` (against the
+        log period), ``grid_tolerance`` and, when resampled, ``resampled_on_stamps`` and
+        ``n_source_rows``.
     """
     path = Path(path)
     threshold = _check_gap_args(max_gap_periods)
     n_joints = _check_joint_args(n_joints)
+    tolerance = check_grid_tolerance(grid_tolerance)
     if n_joints is not None and n_joints != len(_NIRYO_JOINTS):
         raise DataError(f"{path}: expected {n_joints} joint columns, but a Niryo One log has "
                         f"{len(_NIRYO_JOINTS)}: {list(_NIRYO_JOINTS)}")
@@ -321,23 +200,20 @@ def load_niryo_log(path: str | os.PathLike, period_s: float | None = None,
     columns.require(["timestamp", *_NIRYO_JOINTS, "gripper_state"])
     times, intervals = _times_s(columns, "timestamp", "ns")
     log_period = _infer_period(intervals, columns, "timestamp")
+    period = log_period if period_s is None else positive_number(period_s, "period_s")
     q = _joint_matrix(columns, _NIRYO_JOINTS)
     gripper, mapping = _gripper(columns, "gripper_state")
     cuts = np.flatnonzero(intervals > threshold * log_period) + 1
     bounds = np.concatenate(([0], cuts, [times.size]))
     segments = []
     for k, (start, stop) in enumerate(zip(bounds[:-1], bounds[1:])):
-        seg_t = times[start:stop] - times[start]
-        seg_q, seg_g = q[start:stop], gripper[start:stop]
-        period = log_period
-        if period_s is not None:
-            seg_q, seg_g = resample_times(seg_t, seg_q, period_s, seg_g)
-            period = float(period_s)
+        seg_q, seg_g, info = on_stamps(times[start:stop] - times[start], q[start:stop],
+                                       gripper[start:stop], period, tolerance, log_period)
         metadata = {
             "source": str(path), "format": "niryo_log", "segment": k,
             "n_segments": int(bounds.size - 1), "start_time_s": float(times[start]),
             "gap_before_s": float(intervals[start - 1]) if start else 0.0,
-            "log_period_s": log_period, "first_row": int(start) + 1,
+            "log_period_s": log_period, "first_row": int(start) + 1, **info,
         }
         if mapping:
             metadata["gripper_mapping"] = mapping
@@ -345,18 +221,37 @@ def load_niryo_log(path: str | os.PathLike, period_s: float | None = None,
     return segments
 
 
-@overload
-def load_csv(path: str | os.PathLike, time_column: str = ..., joint_columns: Sequence[str] | None = ...,
-             time_unit: str = ..., n_joints: int | None = ..., *, max_gap_periods: float = ...,
-             split_gaps: Literal[False] = ...) -> Trajectory: ...
-@overload
-def load_csv(path: str | os.PathLike, time_column: str = ..., joint_columns: Sequence[str] | None = ...,
-             time_unit: str = ..., n_joints: int | None = ..., *, max_gap_periods: float = ...,
-             split_gaps: Literal[True]) -> list[Trajectory]: ...
+_TABLE_RETURNS = """
+    Returns
+    -------
+    Trajectory
+        By default: one stream at the median sampling interval. Gaps (intervals over
+        ``max_gap_periods`` periods) are bridged by interpolation and recorded in the metadata:
+        ``gaps`` (count), ``longest_gap_s``, ``total_gap_s``, ``gap_rows`` (1-based data rows
+        that follow a gap) and ``gaps_interpolated`` (True when there is any);
+        :func:`~foreco.data.check_quality` reports them.
+    list of Trajectory
+        With ``split_gaps=True``, or when the file has a ``segment`` column (a recording, see
+        :func:`~foreco.data.save_recording`): the segments in time order, all at the median
+        interval inside segments, with metadata ``segment``, ``n_segments``, ``start_time_s``,
+        ``gap_before_s`` and ``first_row`` like :func:`load_niryo_log`. The ``segment`` column
+        gives boundaries (a new value starts a segment; its rows must be contiguous; metadata
+        ``declared_segment``), ``start_time_s`` is then the file's own time, and the gripper
+        is read as written; ``split_gaps=True`` also splits a declared segment at a gap.
+
+    Every stream or segment follows the grid rule (:mod:`foreco.data._stamps`): kept as it is
+    when every interval is within ``grid_tolerance`` periods of the period, otherwise
+    resampled on its real time stamps (joints linear, gripper held; metadata
+    ``resampled_on_stamps``, ``resampled_to_median_period``, ``off_grid_intervals`` and
+    ``n_source_rows``).
+"""
+
+
 def load_csv(path: str | os.PathLike, time_column: str = "time",
              joint_columns: Sequence[str] | None = None, time_unit: str = "s",
              n_joints: int | None = None, *, max_gap_periods: float = 5.0,
-             split_gaps: bool = False) -> Trajectory | list[Trajectory]:
+             split_gaps: bool = False,
+             grid_tolerance: float = EXACT_GRID_TOLERANCE) -> Trajectory | list[Trajectory]:
     """Load a CSV with a time column and one column per joint.
 
     Parameters
@@ -365,8 +260,9 @@ def load_csv(path: str | os.PathLike, time_column: str = "time",
     time_column : str
         Name of the time column.
     joint_columns : sequence of str, optional
-        Joint columns in order; default every column except the time column and a ``gripper``
-        or ``gripper_state`` column (read as the gripper, 0.0 open / 1.0 closed).
+        Joint columns in order; default every column except the time column, a ``segment``
+        column and a ``gripper`` or ``gripper_state`` column (read as the gripper, 0.0 open /
+        1.0 closed).
     time_unit : {"s", "ms", "us", "ns"}
     n_joints : int, optional
         Expected number of joint columns.
@@ -375,25 +271,18 @@ def load_csv(path: str | os.PathLike, time_column: str = "time",
         gap.
     split_gaps : bool
         Return the contiguous pieces between gaps instead of one stream.
-
-    Returns
-    -------
-    Trajectory
-        By default: one stream at the median sampling interval; non-uniform sampling is
-        resampled to it (joints linear, gripper held), so gaps are bridged by interpolation.
-        They are recorded in the metadata: ``gaps`` (count), ``longest_gap_s``,
-        ``total_gap_s``, ``gap_rows`` (1-based data rows that follow a gap) and
-        ``gaps_interpolated`` (True when there is any); :func:`~foreco.data.check_quality`
-        reports them.
-    list of Trajectory
-        With ``split_gaps=True``: the pieces in time order (one when there is no gap), each at
-        the median interval of the whole file, with metadata ``segment``, ``n_segments``,
-        ``start_time_s``, ``gap_before_s`` and ``first_row`` like :func:`load_niryo_log`.
+    grid_tolerance : float
+        Share of the period an interval may be off and still count as on the grid (1e-6: a
+        written time column is exact).
     """
     n_joints = _check_joint_args(n_joints)
     threshold = _check_gap_args(max_gap_periods, split_gaps)
+    tolerance = check_grid_tolerance(grid_tolerance)
     return _table_trajectory(_csv_columns(Path(path)), time_column, joint_columns, time_unit,
-                             n_joints, "csv", threshold, bool(split_gaps))
+                             n_joints, "csv", threshold, bool(split_gaps), tolerance)
+
+
+load_csv.__doc__ = (load_csv.__doc__ or "").rstrip() + "\n" + _TABLE_RETURNS
 
 
 def _restore(traj: Trajectory, stored: Mapping[str, Any], path: Path) -> Trajectory:
@@ -410,51 +299,117 @@ def _restore(traj: Trajectory, stored: Mapping[str, Any], path: Path) -> Traject
     return Trajectory(traj.q, period, traj.joint_names, traj.gripper, metadata)
 
 
-@overload
-def load_parquet(path: str | os.PathLike, time_column: str = ...,
-                 joint_columns: Sequence[str] | None = ..., time_unit: str = ...,
-                 n_joints: int | None = ..., *, max_gap_periods: float = ...,
-                 split_gaps: Literal[False] = ...) -> Trajectory: ...
-@overload
-def load_parquet(path: str | os.PathLike, time_column: str = ...,
-                 joint_columns: Sequence[str] | None = ..., time_unit: str = ...,
-                 n_joints: int | None = ..., *, max_gap_periods: float = ...,
-                 split_gaps: Literal[True]) -> list[Trajectory]: ...
+_PLACE_KEYS = ("segment", "n_segments", "start_time_s", "gap_before_s", "first_row",
+               "declared_segment", "source")
+
+
+def _restored_metadata(fresh: Mapping[str, Any], saved: Mapping[str, Any], path: Path
+                       ) -> dict[str, Any]:
+    """Saved metadata of a recording's segment, placed as the file holds it now."""
+    metadata = {**fresh, **saved, **{k: fresh[k] for k in _PLACE_KEYS if k in fresh}}
+    metadata["source"] = str(path)
+    if saved.get("source") not in (None, str(path)):
+        metadata["imported_from"] = saved["source"]
+    return metadata
+
+
+def _restore_recording(segments: list[Trajectory], stored: Mapping[str, Any], path: Path
+                       ) -> list[Trajectory]:
+    """Segments of a file written by :func:`~foreco.data.save_recording`, metadata restored.
+
+    Only segments the file gives back unchanged (same count, not resampled, the stored
+    period) get their saved metadata; otherwise what was loaded stands.
+    """
+    saved = stored.get("segments")
+    period = float(stored.get("period_s", math.nan))
+    if not isinstance(saved, list) or len(saved) != len(segments):
+        return segments
+    restored = []
+    for seg, meta in zip(segments, saved):
+        if seg.metadata.get("resampled_on_stamps") or not isinstance(meta, dict) or \
+                not math.isclose(period, seg.period_s, rel_tol=1e-9):
+            restored.append(seg)
+            continue
+        restored.append(Trajectory(seg.q, period, seg.joint_names, seg.gripper,
+                                   _restored_metadata(seg.metadata, meta, path)))
+    return restored
+
+
 def load_parquet(path: str | os.PathLike, time_column: str = "time",
                  joint_columns: Sequence[str] | None = None, time_unit: str = "s",
                  n_joints: int | None = None, *, max_gap_periods: float = 5.0,
-                 split_gaps: bool = False) -> Trajectory | list[Trajectory]:
+                 split_gaps: bool = False,
+                 grid_tolerance: float = EXACT_GRID_TOLERANCE) -> Trajectory | list[Trajectory]:
     """Load a Parquet file laid out like :func:`load_csv` (pyarrow is imported lazily).
 
-    Parameters and gap handling are those of :func:`load_csv`. A file written by
-    :func:`save_trajectory` gets its period, joint names and metadata back.
+    Parameters, gap handling and return values are those of :func:`load_csv`. A file written
+    by :func:`~foreco.data.save_trajectory` or :func:`~foreco.data.save_recording` gets its
+    period, joint names and metadata back (for a recording: each segment's own, with
+    ``source`` the file and ``imported_from`` the original source).
     """
     n_joints = _check_joint_args(n_joints)
     threshold = _check_gap_args(max_gap_periods, split_gaps)
+    tolerance = check_grid_tolerance(grid_tolerance)
     path = Path(path)
     columns, stored = _parquet_columns(path)
     loaded = _table_trajectory(columns, time_column, joint_columns, time_unit, n_joints,
-                               "parquet", threshold, bool(split_gaps))
+                               "parquet", threshold, bool(split_gaps), tolerance)
     if stored is None:
         return loaded
     if isinstance(loaded, list):
+        if stored.get("format") == "recording":
+            return _restore_recording(loaded, stored, path)
         return [_restore(seg, stored, path) for seg in loaded]
     return _restore(loaded, stored, path)
 
 
+def _npz_segments(path: Path, arrays: Mapping[str, Any], q: np.ndarray,
+                  gripper: np.ndarray | None, names: tuple[str, ...], period: float
+                  ) -> list[Trajectory]:
+    """The segments of a recording archive written by :func:`~foreco.data.save_recording`."""
+    number, time = np.asarray(arrays[SEGMENT_COLUMN]), np.asarray(arrays.get("time", []))
+    if number.shape != (q.shape[0],) or time.shape != (q.shape[0],):
+        raise DataError(f"{path}: 'segment' and 'time' must have shape ({q.shape[0]},), got "
+                        f"{number.shape} and {time.shape}")
+    starts = np.flatnonzero(np.diff(number) != 0) + 1
+    firsts = number[np.concatenate(([0], starts))]
+    if np.unique(firsts).size != firsts.size:
+        raise DataError(f"{path}: a segment number appears in two runs of rows "
+                        f"({firsts.tolist()[:10]}); the rows of a segment must be contiguous")
+    saved = json.loads(str(arrays["segments_metadata"])) if "segments_metadata" in arrays else []
+    bounds = np.concatenate(([0], starts, [q.shape[0]]))
+    segments = []
+    for k, (start, stop) in enumerate(zip(bounds[:-1], bounds[1:])):
+        fresh = {"segment": k, "n_segments": int(bounds.size - 1),
+                 "start_time_s": float(time[start]), "first_row": int(start) + 1,
+                 "gap_before_s": float(time[start] - time[start - 1]) if start else 0.0,
+                 "declared_segment": number[start].item(), "source": str(path)}
+        meta = saved[k] if len(saved) == bounds.size - 1 and isinstance(saved[k], dict) else {}
+        segments.append(Trajectory(q[start:stop], period, names,
+                                   None if gripper is None else gripper[start:stop],
+                                   _restored_metadata(fresh, meta, path)))
+    return segments
+
+
 def load_array(path: str | os.PathLike, period_s: float | None = None,
-               n_joints: int | None = None) -> Trajectory:
+               n_joints: int | None = None) -> Trajectory | list[Trajectory]:
     """Load a ``.npy`` array of shape (T, d) or an ``.npz`` archive.
 
     Parameters
     ----------
     path : path-like
         ``.npz`` keys: ``q`` (T, d), optional ``period_s``, ``gripper`` (T,), ``joint_names``
-        (d,) and ``metadata`` (a JSON string), as written by :func:`save_trajectory`.
+        (d,) and ``metadata`` (a JSON string), as written by :func:`save_trajectory`; a
+        recording written by :func:`~foreco.data.save_recording` also has ``segment`` (T,),
+        ``time`` (T,) and ``segments_metadata``.
     period_s : float, optional
         Required for ``.npy``; for ``.npz`` it overrides the stored period.
     n_joints : int, optional
         Expected number of joints d (columns of ``q``).
+
+    Returns
+    -------
+    Trajectory, or list of Trajectory for a recording (one per segment, saved metadata back)
     """
     n_joints = _check_joint_args(n_joints)
     path = Path(path)
@@ -491,6 +446,8 @@ def load_array(path: str | os.PathLike, period_s: float | None = None,
     names = tuple(str(n) for n in arrays["joint_names"]) if "joint_names" in arrays else ()
     if names and len(names) != q.shape[1]:
         raise DataError(f"{path}: 'joint_names' has {len(names)} names but 'q' has {q.shape[1]} columns")
+    if SEGMENT_COLUMN in arrays:
+        return _npz_segments(path, arrays, q, gripper, names, float(period_s))
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
     metadata["source"] = str(path)
     return Trajectory(q, float(period_s), names, gripper, metadata)
@@ -526,8 +483,10 @@ def load_trajectory(path: str | os.PathLike, **kwargs: Any) -> Trajectory | list
     Returns
     -------
     Trajectory or list of Trajectory
-        A list of contiguous segments for a Niryo log (see :func:`load_niryo_log`) or with
-        ``split_gaps=True``; a single Trajectory otherwise.
+        A list of contiguous segments for a Niryo log (see :func:`load_niryo_log`), with
+        ``split_gaps=True``, or for a recording file (a ``segment`` column or key, see
+        :func:`~foreco.data.save_recording`); a single Trajectory otherwise. For every file
+        as a list of segments use :func:`~foreco.data.load_recording`.
     """
     path = Path(path)
     kind = _LOADERS.get(path.suffix.lower())
@@ -539,79 +498,3 @@ def load_trajectory(path: str | os.PathLike, **kwargs: Any) -> Trajectory | list
     loader: Callable[..., Trajectory | list[Trajectory]] = {
         "csv": load_csv, "array": load_array, "parquet": load_parquet}[kind]
     return loader(path, **kwargs)
-
-
-# -- saving ---------------------------------------------------------------------------------
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Mapping):
-        return dict(value)
-    return str(value)
-
-
-def _metadata_json(traj: Trajectory) -> str:
-    return json.dumps(dict(traj.metadata), default=_jsonable, sort_keys=True)
-
-
-def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
-    """Write ``traj`` to ``.npz``, ``.parquet`` or ``.csv``, atomically.
-
-    The data go to a temporary file beside ``path`` that is fsynced and renamed into place
-    (:func:`foreco.fileio.atomic_open`), so readers never see a half-written file and a failed
-    write leaves an existing file as it was. Missing parent folders are created. ``.npz`` and
-    ``.parquet`` keep the period, joint names and metadata (JSON); ``.csv`` holds ``time``, one
-    column per joint and ``gripper`` when present.
-
-    Returns
-    -------
-    Path
-        The written path.
-    """
-    if not isinstance(traj, Trajectory):
-        raise DataError(f"'traj' must be a Trajectory, got {type(traj).__name__}")
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".npz", ".parquet", ".csv"):
-        raise DataError(f"{path}: save_trajectory writes .npz, .parquet or .csv, got {path.suffix!r}")
-    if set(traj.joint_names) & {"time", *_GRIPPER_COLUMNS}:
-        raise DataError(f"{path}: joint names {traj.joint_names} clash with the 'time'/'gripper' columns")
-    if path.parent.exists() and not path.parent.is_dir():
-        raise DataError(f"{path}: {path.parent} exists and is not a folder")
-
-    if suffix == ".parquet":
-        try:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-        except ImportError as error:  # pragma: no cover
-            raise ImportError(f"writing Parquet needs pyarrow: pip install 'foreco[io]' ({path})") from error
-        data = {"time": traj.times_s, **{n: traj.q[:, k] for k, n in enumerate(traj.joint_names)}}
-        if traj.gripper is not None:
-            data["gripper"] = traj.gripper
-        stored = json.dumps({"period_s": traj.period_s, "joint_names": list(traj.joint_names),
-                             "metadata": json.loads(_metadata_json(traj))})
-        table = pa.table(data).replace_schema_metadata({_META_KEY: stored.encode()})
-    with atomic_open(path) as handle:
-        if suffix == ".npz":
-            items = {"q": traj.q, "period_s": np.float64(traj.period_s),
-                     "joint_names": np.array(traj.joint_names), "metadata": np.array(_metadata_json(traj))}
-            if traj.gripper is not None:
-                items["gripper"] = traj.gripper
-            np.savez(handle, **items)
-        elif suffix == ".parquet":
-            pq.write_table(table, handle)
-        else:
-            header = ["time", *traj.joint_names] + (["gripper"] if traj.gripper is not None else [])
-            parts = [traj.times_s[:, None], traj.q]
-            if traj.gripper is not None:
-                parts.append(traj.gripper[:, None])
-            text = io.TextIOWrapper(handle, encoding="utf-8", newline="")
-            try:
-                text.write(",".join(header) + "\n")
-                np.savetxt(text, np.hstack(parts), delimiter=",", fmt="%.17g")
-                text.flush()
-            finally:
-                text.detach()                  # atomic_open closes the handle itself
-    return path

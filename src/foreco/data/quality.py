@@ -1,9 +1,18 @@
-"""The paper's "check quality" step: size, gaps, duplicates, joint limits and VAR lag order.
+"""The paper's "check quality" step: size, gaps, duplicates, limits, envelope and VAR lag order.
 
-:func:`check_quality` summarises a trajectory (or the segments of a loaded log) before it is
-used for training: how many commands at which period, the gaps between segments, exact
-duplicate consecutive commands, values outside the joint limits, the VAR lag order R selected
-by AIC and BIC over ``R = 1 .. max_lags`` and the stability of the VAR fitted at that order.
+:func:`check_quality` summarises a recording (one trajectory or a list of segments) before it
+is used for training: how many commands at which period, its motion time and its span, the
+gaps between segments, exact duplicate consecutive commands, values outside the joint limits,
+the operator's own velocity and acceleration envelope (:func:`motion_envelope`) and where
+configured limits would clamp it (:func:`clamp_warnings`), the VAR lag order R selected by AIC
+and BIC over ``R = 1 .. max_lags`` and the stability of the VAR fitted at that order.
+
+The envelope (:mod:`foreco.data.envelope`, re-exported here) uses finite differences
+**inside each segment** at its own period, never across the join of two segments.
+
+The lag order is chosen on the **pooled** lagged rows of every segment longer than
+``max_lags`` (one common sample; lags never reach across a join), and the report says how many
+segments that is.
 
 The information criteria follow statsmodels' ``VAR(y).select_order(maxlags)`` exactly: every
 order is fitted on the same sample (the first ``max_lags`` rows of each segment serve only as
@@ -31,11 +40,14 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from foreco.data._show import show
-from foreco.data.synthetic import NIRYO_ONE_LIMITS
+from foreco.data.envelope import MotionEnvelope, _per_joint, clamp_warnings, motion_envelope
+from foreco.data.recording import recording_summary
+from foreco.data.synthetic import NIRYO_ONE_JOINT_NAMES, NIRYO_ONE_LIMITS
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError, DataError
 
-__all__ = ["QualityReport", "check_quality", "select_var_order"]
+__all__ = ["MotionEnvelope", "QualityReport", "check_quality", "clamp_warnings",
+           "motion_envelope", "select_var_order"]
 
 _BLOCK_ROWS = 16_384
 
@@ -51,8 +63,8 @@ class QualityReport:
     n_segments : int
     period_s : float
     duration_s : float
-        ``n_commands * period_s`` (gaps between segments excluded; gaps a loader interpolated
-        over are inside the commands).
+        Motion time: ``n_commands * period_s`` (gaps between segments excluded; gaps a loader
+        interpolated over are inside the commands).
     n_gaps : int
         Gaps between segments (``metadata["gap_before_s"]``) plus gaps inside a segment that
         its loader recorded (``metadata["gaps"]``, e.g. :func:`foreco.data.load_csv` bridging
@@ -80,6 +92,21 @@ class QualityReport:
         Largest companion-matrix eigenvalue modulus of the VAR at the selected order.
     notes : tuple of str
         Anything skipped or suspicious.
+    span_s : float or None
+        First command to the end of the last, pauses between segments included (from the
+        segments' ``start_time_s``; equal to ``duration_s`` when they have none).
+    shortest_segment, longest_segment : int
+        Commands in the shortest and the longest segment.
+    envelope : MotionEnvelope or None
+        The operator's own position range, velocity and acceleration per joint.
+    limits_source : str
+        Where the position limits came from (given, the Niryo One default, none).
+    limit_warnings : tuple of str
+        Where the limits would clamp the recording (:func:`clamp_warnings`).
+    var_sample : str
+        Which segments the lag order was chosen on.
+    source : str
+        The recording's source (file or folder), when its metadata say.
     """
 
     n_commands: int
@@ -105,6 +132,14 @@ class QualityReport:
     spectral_radius_aic: float | None = None
     spectral_radius_bic: float | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    span_s: float | None = None
+    shortest_segment: int = 0
+    longest_segment: int = 0
+    envelope: MotionEnvelope | None = None
+    limits_source: str = ""
+    limit_warnings: tuple[str, ...] = ()
+    var_sample: str = ""
+    source: str = ""
 
     @property
     def stable(self) -> bool | None:
@@ -118,38 +153,62 @@ class QualityReport:
 
     def to_text(self) -> str:
         """A readable multi-line report."""
-        lines = [
-            "Trajectory quality",
+        span = self.duration_s if self.span_s is None else self.span_s
+        lines = ["Recording quality"]
+        if self.source:
+            lines.append(f"  source           {self.source}")
+        lines += [
             f"  commands         {self.n_commands} in {self.n_segments} segment(s), "
-            f"period {self.period_s * 1e3:.3g} ms, duration {self.duration_s:.1f} s",
+            f"period {self.period_s * 1e3:.3g} ms",
+            f"  time             motion {self.duration_s:.1f} s (commands x period), span "
+            f"{span:.1f} s (first command to last, pauses included)",
+        ]
+        if self.n_segments > 1:
+            lines.append(f"  segments         shortest {self.shortest_segment}, longest "
+                         f"{self.longest_segment} commands")
+        lines += [
             f"  gaps             {self.n_gaps}"
             + (f" (longest {self.longest_gap_s:.3g} s, total {self.total_gap_s:.3g} s)"
                if self.n_gaps else ""),
             f"  duplicates       {self.n_duplicates} ({100 * self.duplicate_fraction:.1f} %), "
             f"longest run {self.longest_duplicate_run} ({self.longest_duplicate_run * self.period_s:.3g} s)",
         ]
+        lines += self._limit_lines()
+        lines += self._var_lines()
+        lines.extend(f"  note: {note}" for note in self.notes)
+        return "\n".join(lines)
+
+    def _limit_lines(self) -> list[str]:
+        lines = []
         if self.out_of_limits is None:
             lines.append("  joint limits     not checked (no limits given)")
         else:
             bad = [f"{n}: {c}" for n, c in zip(self.joint_names, self.out_of_limits) if c]
             lines.append("  joint limits     " + ("all values inside" if not bad
-                                                   else "outside in " + ", ".join(bad)))
-        if self.lags:
-            lines.append(f"  VAR lag order    AIC -> R = {self.selected_aic}, BIC -> R = "
-                         f"{self.selected_bic} (R = 1..{self.max_lags}, joints "
-                         f"{', '.join(self.var_joints)})")
-            for name, radius in (("AIC", self.spectral_radius_aic), ("BIC", self.spectral_radius_bic)):
-                verdict = "stable" if radius < 1.0 else "NOT stable"
-                lines.append(f"  VAR stability    at {name} order: max |eigenvalue| = "
-                             f"{radius:.6f} ({verdict})")
-            lines.append("     R          AIC          BIC")
-            for lag, a, b in zip(self.lags, self.aic, self.bic):
-                marks = ("*" if lag == self.selected_aic else " ") + ("*" if lag == self.selected_bic else " ")
-                lines.append(f"  {lag:4d} {a:12.4f} {b:12.4f} {marks}")
-        else:
-            lines.append("  VAR lag order    not computed")
-        lines.extend(f"  note: {note}" for note in self.notes)
-        return "\n".join(lines)
+                                                   else "outside in " + ", ".join(bad))
+                         + (f" ({self.limits_source})" if self.limits_source else ""))
+        if self.envelope is not None:
+            lines.append(self.envelope.to_text())
+        lines.extend(f"  warning: {w}" for w in self.limit_warnings)
+        return lines
+
+    def _var_lines(self) -> list[str]:
+        if not self.lags:
+            return ["  VAR lag order    not computed"]
+        lines = [f"  VAR lag order    AIC -> R = {self.selected_aic}, BIC -> R = "
+                 f"{self.selected_bic} (R = 1..{self.max_lags}, joints "
+                 f"{', '.join(self.var_joints)})"]
+        if self.var_sample:
+            lines.append(f"  VAR sample       {self.var_sample}")
+        for name, radius in (("AIC", self.spectral_radius_aic), ("BIC", self.spectral_radius_bic)):
+            verdict = "stable" if radius < 1.0 else "NOT stable"
+            lines.append(f"  VAR stability    at {name} order: max |eigenvalue| = "
+                         f"{radius:.6f} ({verdict})")
+        lines.append("     R          AIC          BIC")
+        for lag, a, b in zip(self.lags, self.aic, self.bic):
+            marks = ("*" if lag == self.selected_aic else " ") + ("*" if lag == self.selected_bic else " ")
+            lines.append(f"  {lag:4d} {a:12.4f} {b:12.4f} {marks}")
+        return lines
 
     def __str__(self) -> str:
         return self.to_text()
@@ -252,14 +311,17 @@ def _as_segments(data: Any) -> list[Trajectory]:
                     f"{type(data).__name__}")
 
 
-def _limits(lower: Any, upper: Any, d: int) -> tuple[np.ndarray, np.ndarray] | None:
+def _limits(lower: Any, upper: Any, names: Sequence[str]
+            ) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+    """Position limits and where they come from: given, the Niryo One's by name, or none."""
+    d = len(names)
     if lower is None and upper is None:
-        return NIRYO_ONE_LIMITS if d == 6 else None
-    lo = np.full(d, -np.inf) if lower is None else np.broadcast_to(np.asarray(lower, float), (d,))
-    hi = np.full(d, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, float), (d,))
-    if lo.shape != (d,) or hi.shape != (d,):
-        raise ConfigError(f"'lower'/'upper' must have {d} values, got {show(lower)} / {show(upper)}")
-    return lo, hi
+        if tuple(names) == NIRYO_ONE_JOINT_NAMES:
+            return NIRYO_ONE_LIMITS, "Niryo One limits: the default for joints joint_1 .. joint_6"
+        return None, ""
+    lo, hi = _per_joint(lower, "lower", d), _per_joint(upper, "upper", d)
+    return (np.full(d, -np.inf) if lo is None else lo,
+            np.full(d, np.inf) if hi is None else hi), "limits given"
 
 
 def _runs(flags: np.ndarray) -> int:
@@ -271,20 +333,27 @@ def _runs(flags: np.ndarray) -> int:
 
 
 def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: Any = None,
-                  upper: Any = None, max_lags: int = 20) -> QualityReport:
-    """Check a trajectory (or the segments of a loaded log) before training.
+                  upper: Any = None, max_lags: int = 20, *, velocity: Any = None,
+                  acceleration: Any = None) -> QualityReport:
+    """Check a recording (one trajectory or its segments) before training.
 
     Parameters
     ----------
     traj_or_segments : Trajectory or list of Trajectory
-        One stream, or the segments returned by :func:`foreco.data.load_niryo_log` (all with
-        the same period and joints; ``metadata["gap_before_s"]`` gives the gap before each).
-        Gaps a loader bridged inside a stream are read from its metadata (``gaps``,
-        ``longest_gap_s``, ``total_gap_s``).
+        One stream, or every segment of a recording (:func:`foreco.data.load_recording`; all
+        with the same period and joints; ``metadata["gap_before_s"]`` gives the gap before
+        each, ``metadata["start_time_s"]`` its start, for the span). Gaps a loader bridged
+        inside a stream are read from its metadata (``gaps``, ``longest_gap_s``,
+        ``total_gap_s``).
     lower, upper : float or array_like of shape (d,), optional
-        Joint limits (rad). Default: the Niryo One limits when d = 6, else unchecked.
+        Joint limits (rad). Default: the Niryo One limits when the joints are named
+        ``joint_1`` .. ``joint_6`` (the Niryo loaders and the synthetic operators), else
+        unchecked.
     max_lags : int
         Largest VAR order R tried.
+    velocity, acceleration : float or array_like of shape (d,), optional
+        Speed (rad/s) and acceleration (rad/s^2) limits to compare with the operator's own
+        envelope (:func:`clamp_warnings`); default: not compared.
 
     Returns
     -------
@@ -325,14 +394,18 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
     total_gap = float(gaps.sum()) + sum(float(m.get("total_gap_s", 0.0)) for m in inner)
     duplicate_flags = [np.all(s.q[1:] == s.q[:-1], axis=1) for s in segments]
     n_duplicates = int(sum(int(f.sum()) for f in duplicate_flags))
-    bounds = _limits(lower, upper, d)
+    bounds, limits_source = _limits(lower, upper, first.joint_names)
     out_of_limits = None
     if bounds is None:
-        notes.append(f"joint limits not checked: no limits given for d = {d}")
+        notes.append(f"joint limits not checked: no limits given for joints "
+                     f"{', '.join(first.joint_names)}")
     else:
         lo, hi = bounds
         out_of_limits = tuple(int(sum(int(np.count_nonzero((s.q[:, j] < lo[j]) | (s.q[:, j] > hi[j])))
                                       for s in segments)) for j in range(d))
+    envelope = motion_envelope(segments)
+    warnings = clamp_warnings(envelope, *(bounds or (None, None)), velocity, acceleration)
+    summary = recording_summary(segments)
     base = dict(
         n_commands=n_commands, n_segments=len(segments), period_s=first.period_s,
         duration_s=n_commands * first.period_s, n_gaps=n_gaps,
@@ -340,6 +413,9 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
         n_duplicates=n_duplicates, duplicate_fraction=n_duplicates / n_commands,
         longest_duplicate_run=max(_runs(f) for f in duplicate_flags),
         joint_names=first.joint_names, out_of_limits=out_of_limits, max_lags=max_lags,
+        span_s=summary["span_s"], shortest_segment=summary["shortest_segment"],
+        longest_segment=summary["longest_segment"], envelope=envelope,
+        limits_source=limits_source, limit_warnings=tuple(warnings), source=summary["source"],
     )
 
     # VAR lag order on the joints that move (a constant column duplicates the intercept)
@@ -356,6 +432,9 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
     if not moving.any() or not usable:
         notes.append("VAR lag order not computed")
         return QualityReport(**base, notes=tuple(notes))
+    base["var_sample"] = (f"pooled lagged rows of {len(usable)} of {len(segments)} segment(s) "
+                          f"({sum(u.shape[0] - max_lags for u in usable)} rows; lags never "
+                          "cross a join)")
     criteria, factor, _ = select_var_order(usable, max_lags)
     dv = int(moving.sum())
     selected = {name: int(np.argmin(criteria[name])) + 1 for name in ("aic", "bic")}

@@ -98,7 +98,8 @@ def load_recording(path: str | os.PathLike, *, period_s: float | None = None,
         Resample every segment to this period (explicit; the default keeps the data's own).
     pauses : {"split", "hold"}
         Pauses longer than ``max_gap_periods`` periods split the recording (default) or are
-        filled with the held pose, giving one segment.
+        filled with the held pose, giving one segment. A LeRobot folder's episodes are
+        separate recordings, not pauses: ``"hold"`` is refused there.
     **loader_kwargs
         Passed to the loader (``max_gap_periods``, ``joint_columns``, ...).
 
@@ -117,6 +118,10 @@ def load_recording(path: str | os.PathLike, *, period_s: float | None = None,
     if path.is_dir():
         from foreco.data.lerobot import load_lerobot
 
+        if pauses == "hold":
+            raise ConfigError(f"{path}: pauses='hold' fills the pauses of one stream, but the "
+                              "episodes of a LeRobot dataset are separate recordings with no "
+                              "pause between them; keep them as segments (pauses='split')")
         loaded: Any = load_lerobot(path, **loader_kwargs)
     else:
         kwargs = dict(loader_kwargs)

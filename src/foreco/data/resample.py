@@ -18,8 +18,12 @@ def _check_period(period_s: Any) -> float:
     return positive_number(period_s, "period_s")
 
 
-def uniform_grid(start_s: float, stop_s: float, period_s: float) -> np.ndarray:
+def uniform_grid(start_s: float, stop_s: float, period_s: float,
+                 include_end: bool = False) -> np.ndarray:
     """Times ``start_s + k * period_s`` that do not pass ``stop_s`` (1e-9 periods of slack).
+
+    With ``include_end`` the grid goes on to the first time at or after ``stop_s`` instead, so
+    a sample taken at ``stop_s`` is not cut off.
 
     Returns
     -------
@@ -27,12 +31,13 @@ def uniform_grid(start_s: float, stop_s: float, period_s: float) -> np.ndarray:
         At least one time (``start_s``).
     """
     period = _check_period(period_s)
-    count = int(math.floor((stop_s - start_s) / period + 1e-9)) + 1
+    steps = (stop_s - start_s) / period
+    count = int(math.ceil(steps - 1e-9) if include_end else math.floor(steps + 1e-9)) + 1
     return start_s + np.arange(max(count, 1)) * period
 
 
 def resample_times(times_s: np.ndarray, q: np.ndarray, period_s: float,
-                   gripper: np.ndarray | None = None
+                   gripper: np.ndarray | None = None, include_end: bool = False
                    ) -> tuple[np.ndarray, np.ndarray | None]:
     """Resample samples taken at increasing ``times_s`` to a uniform grid from ``times_s[0]``.
 
@@ -46,6 +51,10 @@ def resample_times(times_s: np.ndarray, q: np.ndarray, period_s: float,
         Grid step (s).
     gripper : ndarray of shape (T,), optional
         Gripper state, held from the last sample at or before each grid time.
+    include_end : bool
+        End the grid at the first grid time at or after the last sample (which then holds the
+        last sample's values) instead of the last one at or before it, so the last sample is
+        never cut off.
 
     Returns
     -------
@@ -60,7 +69,7 @@ def resample_times(times_s: np.ndarray, q: np.ndarray, period_s: float,
         row = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
         raise DataError(f"'times_s' must be strictly increasing; row {row} is at "
                         f"{show(times[row])} after {show(times[row - 1])}")
-    grid = uniform_grid(float(times[0]), float(times[-1]), period_s)
+    grid = uniform_grid(float(times[0]), float(times[-1]), period_s, include_end)
     out = np.empty((grid.size, q.shape[1]))
     for j in range(q.shape[1]):
         out[:, j] = np.interp(grid, times, q[:, j])

@@ -36,7 +36,9 @@ class Trajectory:
     joint_names : sequence of str, optional
         One name per column; defaults to ``joint_1`` .. ``joint_d``.
     gripper : array_like of shape (T,), optional
-        Gripper state per command.
+        Gripper per command: 0.0 open / 1.0 closed from the Niryo loaders and the synthetic
+        operators; the recorded gripper position in its own unit from a LeRobot dataset
+        (``metadata["gripper_unit"]``). Resampling holds it.
     metadata : mapping, optional
         Free-form provenance (generator, seed, source file, ...).
     """
