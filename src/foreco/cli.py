@@ -29,24 +29,69 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_data(source: str):
-    """A trajectory from a file, or ``synthetic:PROFILE[:N[:SEED]]`` for the built-in data."""
-    from foreco.data import load_trajectory, synthetic_operator
+def _evaluate(args: argparse.Namespace) -> int:
+    from foreco.config import load_toml_config
+    from foreco.experiments.evaluate import EvaluateConfig, quick_config, run_evaluate
+
+    values = {"data": args.data}
+    if args.period_ms is not None:
+        values["period_s"] = args.period_ms / 1e3
+    for name in ("pauses", "robot", "seed", "output_dir", "alpha"):
+        if getattr(args, name) is not None:
+            values[name] = getattr(args, name)
+    if args.sweep:
+        values["sweep"] = True
+    if args.config:
+        config = load_toml_config(EvaluateConfig, args.config, overrides=values)
+    else:
+        config = EvaluateConfig(**values)
+    if args.quick:
+        config = quick_config(config)
+    run_evaluate(config, show_progress=not args.no_progress)
+    return 0
+
+
+def _load_data(source: str, period_s: float | None = None, pauses: str = "split"):
+    """Every segment of a recording file or folder (a list, :func:`foreco.data.load_recording`),
+    or ``synthetic:PROFILE[:N[:SEED]]``: the built-in data as one Trajectory (resampled to
+    ``period_s`` when given)."""
+    from foreco.data import load_recording, resample, synthetic_operator
 
     if source.startswith("synthetic:"):
         parts = source.split(":")[1:]
         profile = parts[0] or "experienced"
         n = int(parts[1]) if len(parts) > 1 else 187_109
         seed = int(parts[2]) if len(parts) > 2 else 0
-        return synthetic_operator(profile=profile, n_commands=n, seed=seed)
-    loaded = load_trajectory(source)
-    return loaded
+        traj = synthetic_operator(profile=profile, n_commands=n, seed=seed)
+        return traj if period_s is None else resample(traj, period_s)
+    return load_recording(source, period_s=period_s, pauses=pauses)
 
 
 def _data_check(args: argparse.Namespace) -> int:
-    from foreco.data import check_quality
+    import inspect
 
-    report = check_quality(_load_data(args.file), max_lags=args.max_lags)
+    from foreco.data import check_quality
+    from foreco.data.synthetic import NIRYO_ONE_JOINT_NAMES
+
+    loaded = _load_data(args.file, period_s=_period_arg(args), pauses=args.pauses)
+    segments = loaded if isinstance(loaded, list) else [loaded]
+    robot_name = args.robot or ("niryo_one" if segments[0].joint_names == NIRYO_ONE_JOINT_NAMES
+                                else None)
+    limits = {}
+    if robot_name is not None:
+        from foreco.recovery.limits import JointLimits
+        from foreco.robot import load_robot
+
+        robot = load_robot(robot_name)
+        segments = robot.map_recording(segments)
+        acceleration = args.acceleration if args.acceleration is not None else \
+            inspect.signature(JointLimits.from_robot).parameters["acceleration"].default
+        limits = dict(lower=robot.lower, upper=robot.upper, velocity=robot.velocity_limits,
+                      acceleration=acceleration)
+        mapped = "mapped by its joint map, " if getattr(robot, "joint_map", None) else ""
+        print(f"limits: robot {robot_name!r} ({mapped}URDF positions and velocities, "
+              f"acceleration {acceleration:g} rad/s^2)")
+    report = check_quality(segments, max_lags=args.max_lags, **limits)
     print(report.to_text())
     return 0
 
@@ -62,39 +107,69 @@ def _data_generate(args: argparse.Namespace) -> int:
 
 
 def _data_import_bag(args: argparse.Namespace) -> int:
-    from foreco.data import load_rosbag, save_trajectory
+    from foreco.data import describe_recording, load_rosbag, save_recording, save_trajectory
 
     joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
     segments = load_rosbag(args.bag, args.topic, joints, period_s=args.period_s,
                            max_gap_periods=args.max_gap_periods)
     output = Path(args.output)
-    if args.all_segments:       # out.parquet -> out-000.parquet, out-001.parquet, ...
-        chosen = [(seg, output.with_name(f"{output.stem}-{k:03d}{output.suffix}"))
-                  for k, seg in enumerate(segments)]
-    else:
-        chosen = [(max(segments, key=len), output)]
-    for traj, target in chosen:
-        path = save_trajectory(traj, target)
+    if not args.all_segments:
+        path = save_recording(segments, output)
+        print(f"wrote {describe_recording(segments)} (joints {','.join(segments[0].joint_names)}) "
+              f"to {path}")
+        return 0
+    print("foreco: --all-segments is deprecated: OUT now holds every segment (a 'segment' "
+          "column); writing one file per segment as before", file=sys.stderr)
+    for k, traj in enumerate(segments):       # out.parquet -> out-000.parquet, out-001.parquet
+        path = save_trajectory(traj, output.with_name(f"{output.stem}-{k:03d}{output.suffix}"))
         print(f"wrote {len(traj)} commands ({traj.duration_s:.2f} s at {traj.period_s:g} s, "
-              f"joints {','.join(traj.joint_names)}; segment {traj.metadata['segment'] + 1} of "
-              f"{len(segments)}) to {path}")
-    if len(chosen) < len(segments):
-        print(f"{len(segments) - 1} shorter segment(s) not written; --all-segments writes all")
+              f"joints {','.join(traj.joint_names)}; segment {k + 1} of {len(segments)}) to "
+              f"{path}")
+    return 0
+
+
+def _data_import_lerobot(args: argparse.Namespace) -> int:
+    from foreco.data import describe_recording, load_recording, save_recording
+
+    columns = [c.strip() for c in args.columns.split(",") if c.strip()]
+    gripper = False if args.gripper == "none" else args.gripper
+    segments = load_recording(args.dataset, period_s=_period_arg(args),
+                              columns=columns[0] if len(columns) == 1 else columns,
+                              joints=args.joints, units=args.units, gripper=gripper)
+    meta = segments[0].metadata
+    print(f"read {meta['n_segments']} episode(s) of {args.dataset}: joints "
+          f"{','.join(segments[0].joint_names)} in {meta['units']} ({meta['units_source']}: "
+          f"{meta['units_evidence']}), converted to rad; gripper "
+          f"{meta['gripper_column'] or 'none'}")
+    path = save_recording(segments, args.output)
+    print(f"wrote {describe_recording(segments)} to {path}")
     return 0
 
 
 def _train(args: argparse.Namespace) -> int:
+    from foreco.data.recording import describe_recording, load_recording, split_segments
     from foreco.experiments.accuracy import build_model
 
-    data = _load_data(args.data)
-    segments = data if isinstance(data, list) else [data]
-    # multi-segment logs: train on the longest segment (the others have gaps between them)
-    traj = max(segments, key=len)
+    period_s = None if args.period_ms is None else args.period_ms / 1e3
+    if args.data.startswith("synthetic:"):
+        from foreco.data import resample
+
+        data = _load_data(args.data)
+        segments = data if isinstance(data, list) else [data]
+        if period_s is not None:
+            segments = [resample(s, period_s) for s in segments]
+    else:
+        segments = load_recording(args.data, period_s=period_s, pauses=args.pauses)
+    print(f"data: {describe_recording(segments)}")
+    if not 0.0 < args.alpha <= 1.0:
+        raise ValueError(f"'--alpha' must be in (0, 1], got {args.alpha!r}")
     if args.alpha < 1.0:
-        traj = traj.split(args.alpha)[0]
-    model = build_model(args.model, args.lags).fit(traj)
+        segments, test = split_segments(segments, args.alpha)
+        print(f"alpha {args.alpha:g}: training on {describe_recording(segments)}; "
+              f"{describe_recording(test)} held out")
+    model = build_model(args.model, args.lags).fit(segments)
     path = model.save(args.output)
-    print(f"trained {model!r} on {len(traj)} commands -> {path}")
+    print(f"trained {model!r} on {model.fit_summary_.describe()} -> {path}")
     return 0
 
 
@@ -126,6 +201,11 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"report: {write_report(args.results_dir)}")
         return 0
     spec = load_toml_config(sweep.SweepSpec, args.config) if args.config else sweep.SweepSpec()
+    overrides = {"test_trajectory": args.test_data, "train_trajectory": args.train_data,
+                 "period_s": None if args.period_ms is None else args.period_ms / 1e3}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if overrides:
+        spec = dataclasses.replace(spec, **overrides)
     if args.quick:
         spec = sweep.quick_spec(spec)
     if args.scheduler and args.dask_workers:
@@ -187,23 +267,40 @@ def _address(given: str | None, kind: str, role: str, udp_default: str | None) -
     return default_address(kind, role)
 
 
+def _period_arg(args: argparse.Namespace) -> float | None:
+    """--period-ms (or its alias --period-s) in seconds; None: the data's own period."""
+    ms = getattr(args, "period_ms", None)
+    sec = getattr(args, "period_s", None)
+    if ms is not None and sec is not None and abs(ms / 1e3 - sec) > 1e-12:
+        raise ValueError(f"'--period-ms' {ms:g} and '--period-s' {sec:g} disagree; give one")
+    return ms / 1e3 if ms is not None else sec
+
+
 def _controller(args: argparse.Namespace) -> int:
-    from foreco.runtime.controller import Controller, load_commands
+    from foreco.runtime.controller import Controller, load_replay
     from foreco.runtime.protocol import load_key
 
     key = load_key(args.key_file) if args.key_file else None
+    replay = load_replay(args.source, _period_arg(args), args.pauses)
+    period = replay.period_s
     forecaster = None
     if args.forecast_steps:
+        from foreco.experiments.datasets import check_model_period
         from foreco.forecast.base import load_forecaster
 
         if not args.model_file:
             raise ValueError("'--forecast-steps' needs '--model-file'")
         forecaster = load_forecaster(args.model_file)
-    n = None if args.duration is None else int(round(args.duration / args.period_s))
-    commands = load_commands(args.source, args.start, n, args.period_s)
+        note = check_model_period(forecaster, period, f"model file {args.model_file!r}")
+        if note:
+            print(f"controller: note: {note}", flush=True)
+    n = None if args.duration is None else max(1, int(round(args.duration / period)))
+    commands = replay.window(args.start, n)
+    print(f"controller: {replay.note}; sending commands {args.start}.."
+          f"{args.start + len(commands) - 1} every {period * 1e3:.4g} ms", flush=True)
     transport = _transport_config(args)
     target = _address(args.target, transport.kind, "commands", None)
-    controller = Controller(commands, target, args.period_s, key=key, forecaster=forecaster,
+    controller = Controller(commands, target, period, key=key, forecaster=forecaster,
                             forecast_steps=args.forecast_steps, transport=transport)
     import threading
 
@@ -217,8 +314,9 @@ def _controller(args: argparse.Namespace) -> int:
 def _link(args: argparse.Namespace) -> int:
     from foreco.runtime.link import Link, LinkConfig
 
+    period = _period_arg(args)
     config = LinkConfig(mode=args.mode, seed=args.seed, n_commands=args.n_commands,
-                        period_s=args.period_s, burst_len=args.burst_len, n_bursts=args.n_bursts,
+                        period_s=0.02 if period is None else period, burst_len=args.burst_len, n_bursts=args.n_bursts,
                         min_gap=args.min_gap, margin=args.min_gap,
                         p_good_to_bad=args.p_good_to_bad, p_bad_to_good=args.p_bad_to_good,
                         stations=args.stations, p_if=args.p_if, t_if_s=args.t_if_ms / 1e3,
@@ -230,7 +328,8 @@ def _link(args: argparse.Namespace) -> int:
     link = Link(config, target=_address(args.target, transport.kind, "commands", None),
                 listen=args.listen or "127.0.0.1:0", transport=transport)
     _on_signals(link.stop)
-    print(f"link: {args.mode} {link.endpoint} -> {link.target}", flush=True)
+    print(f"link: {args.mode} at {config.period_s * 1e3:.4g} ms per command, {link.endpoint} -> "
+          f"{link.target}", flush=True)
     counts = link.run()
     print(f"link: {counts}")
     return 0
@@ -299,7 +398,8 @@ def _live(args: argparse.Namespace) -> int:
                         source=args.source, start=args.start, model_file=args.model_file,
                         policy=json.loads(args.policy) if args.policy else None,
                         output_dir=args.output_dir, figure=not args.no_figure,
-                        transport=args.transport)
+                        transport=args.transport, period_s=_period_arg(args),
+                        pauses=args.pauses)
     run_live(config)
     return 0
 
@@ -336,12 +436,49 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--no-progress", action="store_true", help="hide progress bars")
     demo.set_defaults(func=_demo)
 
+    ev = sub.add_parser("evaluate", help="your own recording: split by segment, train every "
+                                         "forecaster, controlled bursts and 802.11 levels, "
+                                         "report, recommended model file",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ev.add_argument("data", help="recording: a file (.csv, Niryo log, .npz, .parquet) or a "
+                                 "LeRobot v3.0 dataset folder")
+    ev.add_argument("--period-ms", type=float, help="resample every segment to this period "
+                                                    "(default: the data's own)")
+    ev.add_argument("--pauses", choices=("split", "hold"),
+                    help="pauses split the recording (split, default) or are filled with "
+                         "the held pose (hold)")
+    ev.add_argument("--robot", help="niryo_one | piper | PATH.urdf (default niryo_one)")
+    ev.add_argument("--alpha", type=float, help="share of commands (whole segments) that "
+                                                "trains (0.8)")
+    ev.add_argument("--config", type=Path, help="TOML file setting EvaluateConfig fields")
+    ev.add_argument("--quick", action="store_true", help="small preset (about a minute)")
+    ev.add_argument("--sweep", action="store_true", help="also run the interference sweep "
+                                                         "on the test segments")
+    ev.add_argument("--seed", type=int)
+    ev.add_argument("--output-dir", help="where evaluate-<timestamp>/ goes (results)")
+    ev.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    ev.set_defaults(func=_evaluate)
+
     data = sub.add_parser("data", help="inspect or generate trajectories").add_subparsers(
         dest="data_command", required=True)
-    check = data.add_parser("check", help="print the quality report of a trajectory file")
-    check.add_argument("file", help="trajectory file (.csv, .npz, .npy, .parquet, Niryo log) "
-                                    "or synthetic:PROFILE[:N[:SEED]]")
+    check = data.add_parser("check", help="print the quality report of a recording: "
+                                          "segments, time, envelope, limits, VAR lag order")
+    check.add_argument("file", help="recording: a file (.csv, .npz, .npy, .parquet, Niryo log), "
+                                    "a LeRobot v3.0 dataset folder, or "
+                                    "synthetic:PROFILE[:N[:SEED]]")
     check.add_argument("--max-lags", type=int, default=20, help="largest R for AIC/BIC (20)")
+    check.add_argument("--period-ms", type=float, help="resample every segment to this period "
+                                                       "first (default: the data's own)")
+    check.add_argument("--pauses", default="split", choices=("split", "hold"),
+                       help="pauses split the recording into segments (default) or are "
+                            "filled with the held pose")
+    check.add_argument("--robot", help="niryo_one | piper | PATH.urdf: compare the recording "
+                                       "(through the robot's joint map) with its limits "
+                                       "(default: niryo_one for joints joint_1..joint_6, "
+                                       "else none)")
+    check.add_argument("--acceleration", type=float,
+                       help="acceleration limit to compare with, rad/s^2 (default: the limits "
+                            "policy's, JointLimits.from_robot)")
     check.set_defaults(func=_data_check)
     gen = data.add_parser("generate", help="write a synthetic operator to a file")
     gen.add_argument("--profile", default="experienced", help="experienced | inexperienced")
@@ -362,17 +499,42 @@ def build_parser() -> argparse.ArgumentParser:
                      help="split where samples are more than this many bag periods "
                           "apart (5)")
     bag.add_argument("--all-segments", action="store_true",
-                     help="write every segment as OUT-000.EXT, OUT-001.EXT, ... (default: "
-                          "the longest to OUT)")
+                     help="deprecated: write each segment to its own OUT-000.EXT, OUT-001.EXT, "
+                          "... (default: every segment into OUT, with a 'segment' column)")
     bag.add_argument("-o", "--output", required=True, help=".parquet, .npz or .csv")
     bag.set_defaults(func=_data_import_bag)
+    lerobot = data.add_parser("import-lerobot", help="convert every episode of a LeRobot v3.0 "
+                                                     "dataset folder into one recording file")
+    lerobot.add_argument("dataset", help="dataset folder (meta/info.json, data/chunk-*/...)")
+    lerobot.add_argument("--columns", default="observation.state",
+                         help="feature(s) holding the joints, comma list (default "
+                              "observation.state)")
+    lerobot.add_argument("--joints", help="comma list of joint columns, in order (default: every "
+                                          "name of the feature without 'gripper')")
+    lerobot.add_argument("--units", choices=("deg", "rad"),
+                         help="unit of the joint values (default: info.json, else from the "
+                              "range: any |value| > 2 pi is degrees)")
+    lerobot.add_argument("--gripper", help="gripper column, or 'none' (default: the name with "
+                                           "'gripper')")
+    lerobot.add_argument("--period-ms", type=float, help="resample every episode to this period "
+                                                         "(default: 1000 / fps)")
+    lerobot.add_argument("-o", "--output", required=True, help=".parquet, .npz or .csv")
+    lerobot.set_defaults(func=_data_import_lerobot)
 
     train = sub.add_parser("train", help="fit a forecaster and save it to .npz")
-    train.add_argument("data", help="trajectory file or synthetic:PROFILE[:N[:SEED]]")
+    train.add_argument("data", help="trajectory file, LeRobot dataset folder or "
+                                    "synthetic:PROFILE[:N[:SEED]]; every segment is used")
     train.add_argument("--model", default="var", help="registered forecaster name (var)")
     train.add_argument("--lags", type=int, default=20, help="history length R (20)")
     train.add_argument("--alpha", type=float, default=1.0,
-                       help="train on this leading fraction of the data (1.0 = all)")
+                       help="train on the first segments holding this fraction of the "
+                            "commands (split by segment; one segment: inside it; 1.0 = all)")
+    train.add_argument("--period-ms", type=float,
+                       help="resample every segment to this period first (default: the data's "
+                            "own; the model file records the period it was trained at)")
+    train.add_argument("--pauses", default="split", choices=("split", "hold"),
+                       help="pauses split the recording into segments (default) or are "
+                            "filled with the held pose")
     train.add_argument("-o", "--output", required=True, help="model file (.npz)")
     train.set_defaults(func=_train)
 
@@ -406,6 +568,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--scheduler", help="run on an existing Dask cluster at tcp://HOST:PORT")
     sweep.add_argument("--dask-workers", type=int, help="start a local Dask cluster of N workers")
     sweep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sweep.add_argument("--test-data", help="test recording (file or LeRobot folder; every "
+                                           "segment, at its period): sweep.test_trajectory")
+    sweep.add_argument("--train-data", help="training recording (its first alpha share): "
+                                            "sweep.train_trajectory")
+    sweep.add_argument("--period-ms", type=float, help="resample the recordings to this "
+                                                       "period (default: the data's own)")
     sweep.set_defaults(func=_sweep)
     sweep_sub = sweep.add_subparsers(dest="sweep_command")
     sweep_report = sweep_sub.add_parser("report", help="redraw figure and report.md from the "
@@ -418,10 +586,16 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument("--target", help="the link's or agent's HOST:PORT (udp), key expression "
                                       "(zenoh) or topic (ros1)")
     ctl.add_argument("--source", default="inexperienced",
-                     help="inexperienced | experienced | synthetic:PROFILE:N:SEED | file")
+                     help="inexperienced | experienced | synthetic:PROFILE:N:SEED | a recording "
+                          "(file or LeRobot folder; every segment, in order, 1 s held at joins)")
     ctl.add_argument("--start", type=int, default=0, help="first command to replay")
     ctl.add_argument("--duration", type=float, help="seconds to send (default: all)")
-    ctl.add_argument("--period-s", type=float, default=0.02)
+    ctl.add_argument("--period-ms", type=float, help="resample the source to this period "
+                                                     "(default: the source's own; 20 ms built-in)")
+    ctl.add_argument("--period-s", type=float, help="the same in seconds (alias)")
+    ctl.add_argument("--pauses", default="split", choices=("split", "hold"),
+                     help="a recording's pauses: split into segments (default) or filled with "
+                          "the held pose")
     ctl.add_argument("--key-file", help="HMAC key file (authenticate every command)")
     ctl.add_argument("--model-file", help="forecaster for piggybacked forecasts")
     ctl.add_argument("--forecast-steps", type=int, default=0, help="piggybacked steps k")
@@ -434,7 +608,9 @@ def build_parser() -> argparse.ArgumentParser:
     lnk.add_argument("--mode", default="perfect", help="perfect | bursts | gilbert | wifi | trace")
     lnk.add_argument("--seed", type=int, default=0)
     lnk.add_argument("--n-commands", type=int, default=1500, help="commands the model covers")
-    lnk.add_argument("--period-s", type=float, default=0.02)
+    lnk.add_argument("--period-ms", type=float, help="the commands' period, which the channel "
+                                                     "model runs at (20; match the controller's)")
+    lnk.add_argument("--period-s", type=float, help="the same in seconds (alias)")
     lnk.add_argument("--burst-len", type=int, default=10, help="bursts: K consecutive losses")
     lnk.add_argument("--n-bursts", type=int, default=5)
     lnk.add_argument("--min-gap", type=int, default=25, help="bursts: delivered commands between")
@@ -457,9 +633,12 @@ def build_parser() -> argparse.ArgumentParser:
                                      "(e.g. /niryo_one_follow_joint_trajectory_controller/command)")
     agt.add_argument("--status", help="publish each tick's status here")
     agt.add_argument("--telemetry", help="publish a JSON telemetry line here every second")
-    agt.add_argument("--period-s", type=float)
+    agt.add_argument("--period-s", type=float,
+                     help="Omega [s] (default: the period the model file was trained at, else "
+                          "0.02); a model trained at another period is refused")
     agt.add_argument("--deadline-s", type=float, help="default: one period")
-    agt.add_argument("--model-file", help="forecaster (default: Hold, the stock robot)")
+    agt.add_argument("--model-file", help="forecaster saved by 'foreco train' (default: Hold, "
+                                          "the stock robot)")
     agt.add_argument("--key-file", help="HMAC key file: authentication required")
     agt.add_argument("--robot-key-file", help="key tagging the datagrams to the robot")
     agt.add_argument("--policy", help='policy switches as JSON, e.g. \'{"fade": {"after": 10}}\'')
@@ -490,8 +669,15 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--scenarios", default="bursts5,bursts10,bursts25,jammer",
                       help="comma list of burstsK, jammer, gilbert, perfect")
     live.add_argument("--seed", type=int, default=0)
-    live.add_argument("--source", default="inexperienced", help="operator to replay")
+    live.add_argument("--source", default="inexperienced",
+                      help="operator to replay: inexperienced | synthetic:PROFILE:N:SEED | a "
+                           "recording (file or LeRobot folder), at its own period")
     live.add_argument("--start", type=int, default=0)
+    live.add_argument("--period-ms", type=float, help="resample the source to this period "
+                                                      "(default: the source's own)")
+    live.add_argument("--pauses", default="split", choices=("split", "hold"),
+                      help="a recording's pauses: split into segments replayed in order with "
+                           "1 s held at each join (default), or filled with the held pose")
     live.add_argument("--model-file", help="FoReCo model (default: VAR(5) on the experienced operator)")
     live.add_argument("--policy", help="FoReCo policy switches as JSON")
     live.add_argument("--output-dir", default="results/live")

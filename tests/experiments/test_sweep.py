@@ -55,7 +55,8 @@ def test_default_grid_is_10_by_10_and_spans_slot_to_50ms():
     assert spec.t_if_s[0] == 9e-6 and spec.t_if_s[-1] == 0.05
     assert spec.p_if[0] == 0.01 and spec.p_if[-1] == 0.9
     assert spec.repetitions == 40 and spec.policies == ("hold", "var")
-    assert spec.resolved_lags == 5 and spec.deadline == spec.period_s
+    assert spec.resolved_lags == 5 and spec.period_s is None  # None: the data's own period
+    assert spec.deadline == spec.resolved_period_s == 0.02
 
 
 def test_spec_validates_and_loads_from_toml(tmp_path):
@@ -90,11 +91,11 @@ def test_missed_rows_rmse_equals_full_fk(spec):
 
     ctx = sw.sweep_context(spec)
     model = sw.cell_model(spec, 25, 0.05, 0.6)
-    delays = command_delays(model, len(ctx.q), spec.period_s, spec.queue_size, 0.0,
+    delays = command_delays(model, len(ctx.q), ctx.period_s, spec.queue_size, 0.0,
                             np.random.default_rng(1))
     assert np.any(delays > spec.deadline)
     for policy in ctx.policies.values():
-        executed = policy.simulate(ctx.q, delays, spec.deadline, spec.period_s).executed
+        executed = policy.simulate(ctx.q, delays, spec.deadline, ctx.period_s).executed
         fast = sw.run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, spec.deadline,
                               ctx.forward_kinematics)
         full_xyz = ctx.forward_kinematics(executed)

@@ -1,12 +1,15 @@
-"""``foreco live --duration 3`` from the command line: report files and counts that add up."""
+"""``foreco live`` and ``foreco controller`` from the command line: report files and counts that
+add up, at the period of the data they replay."""
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from foreco.cli import main
+from foreco.errors import ConfigError
 from tests.runtime.live_helpers import model_file  # noqa: F401
 
 
@@ -33,3 +36,88 @@ def test_foreco_live_cli_short_run(tmp_path, model_file, capsys, transport):
     hold, foreco = data["runs"]
     assert hold["counts"]["forecast"] == 0 and foreco["counts"]["forecast"] > 0
     assert "report" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------------------------
+# the data's period (issue 12: `live --source LOG` replayed 150 ms commands every 20 ms)
+# ---------------------------------------------------------------------------------------------
+def _recording(tmp_path, lengths=(40, 25, 30), period_s=0.15):
+    from tests.experiments.recordings import write_csv
+
+    return write_csv(tmp_path / "rec.csv", list(lengths), period_s)
+
+
+def test_replay_keeps_every_segment_in_order_at_the_data_period(tmp_path):
+    """Silent-drop case: the controller replayed the longest segment only."""
+    from foreco.data.recording import load_recording
+    from foreco.runtime.controller import load_replay
+
+    path = _recording(tmp_path)
+    segments = load_recording(path)
+    replay = load_replay(str(path))
+    assert replay.period_s == pytest.approx(0.15) and replay.n_segments == 3
+    hold = 7  # 1 s at 150 ms
+    assert len(replay) == 40 + 25 + 30 + 2 * hold
+    labels = replay.segment
+    for k, seg in enumerate(segments):
+        np.testing.assert_array_equal(replay.commands[labels == k], seg.q)
+    held = replay.commands[labels == -1]
+    np.testing.assert_array_equal(held[:hold], np.repeat(segments[0].q[-1:], hold, axis=0))
+    assert "3 segments" in replay.note and "150 ms" in replay.note and "2 joins" in replay.note
+    # --period-ms resamples, explicitly, and says so
+    fast = load_replay(str(path), period_s=0.05)
+    assert fast.period_s == 0.05 and fast.resampled_from_s == pytest.approx(0.15)
+    assert "resampled from 150 ms to 50 ms" in fast.note
+    with pytest.raises(ConfigError, match=r"'n_commands' must be in 1\.\.109"):
+        replay.window(0, 500)
+
+
+def test_controller_sends_at_the_data_period(tmp_path, capsys):
+    import socket
+
+    from foreco.runtime.protocol import peek
+
+    path = _recording(tmp_path, lengths=(30,))
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(5.0)
+    try:
+        assert main(["controller", "--source", str(path), "--duration", "0.6", "--target",
+                     f"127.0.0.1:{sink.getsockname()[1]}"]) == 0
+        got = [peek(sink.recv(4096)) for _ in range(4)]  # 0.6 s at 150 ms
+    finally:
+        sink.close()
+    assert [c.seq for c in got] == [0, 1, 2, 3]
+    assert np.diff([c.sent_ns for c in got]).tolist() == [150_000_000] * 3
+    out = capsys.readouterr().out
+    assert "every 150 ms" in out and "sent 4 commands" in out
+
+
+def test_live_refuses_a_model_trained_at_another_period(tmp_path, model_file, capsys):
+    path = _recording(tmp_path)
+    code = main(["live", "--duration", "1", "--scenarios", "perfect", "--source", str(path),
+                 "--model-file", str(model_file), "--output-dir", str(tmp_path / "live")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert str(model_file) in err and "20 ms" in err and "150 ms" in err
+    assert not (tmp_path / "live" / "live.json").exists()
+
+
+def test_foreco_live_runs_a_recording_at_its_period(tmp_path, capsys):
+    from foreco.data.recording import load_recording
+    from foreco.forecast import VAR
+
+    path = _recording(tmp_path)
+    model = VAR(lags=3).fit(load_recording(path)).save(tmp_path / "var150.npz")
+    out = tmp_path / "live"
+    assert main(["live", "--duration", "1.5", "--scenarios", "perfect", "--source", str(path),
+                 "--start", "30", "--model-file", str(model), "--output-dir", str(out),
+                 "--no-figure"]) == 0
+    data = json.loads((out / "live.json").read_text())
+    assert data["config"]["period_s"] == pytest.approx(0.15) and data["n_commands"] == 10
+    assert data["servo"]["period_s"] == pytest.approx(0.15)
+    for run in data["runs"]:
+        assert run["link_config"]["period_s"] == pytest.approx(0.15)
+        assert run["counts"]["ticks"] == 10
+    assert "3 segments" in data["notes"][0] and "commands 30..39" in data["notes"][0]
+    assert "150 ms" in (out / "live.md").read_text()

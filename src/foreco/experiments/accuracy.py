@@ -1,22 +1,28 @@
 """Forecast accuracy against the forecasting window (the paper's Fig. "forecast accuracy for
 different forecasting windows").
 
-Train on the first ``alpha`` of the experienced operator, test on the last ``beta`` of the
-inexperienced one. From ``n_origins`` random points of the test stream, each model forecasts
-``max_horizon`` consecutive commands from the true last R commands, feeding its forecasts back
-(what FoReCo does during a burst). The RMSE for window w is over all w forecast commands of the
-window, in radians (all joints) and in millimetres (end effector). For every model the best R
-in the lag grid is the one with the lowest mean end-effector RMSE over windows 1..max_horizon.
-A moving average over R = 1 is Hold, so MA's grid starts at R = 2 to stay a distinct baseline.
+Train on the first ``alpha`` of the experienced operator (or the training segments of a
+recording), test on the last ``beta`` of the inexperienced one (or the test segments). From
+``n_origins`` random points of the test recording, each model forecasts ``max_horizon``
+consecutive commands from the true last R commands, feeding its forecasts back (what FoReCo
+does during a burst). An origin's history (the largest R of the grid) and its window both lie
+inside ONE segment, never across a join; the origins are drawn uniformly, without
+replacement, from every such point of every segment, and a segment shorter than
+``max(lags) + max_horizon`` commands has none (reported in :attr:`AccuracyResult.notes`).
+The RMSE for window w is over all w forecast commands of the window, in radians (all joints)
+and in millimetres (end effector). For every model the best R in the lag grid is the one with
+the lowest mean end-effector RMSE over windows 1..max_horizon. A moving average over R = 1 is
+Hold, so MA's grid starts at R = 2 to stay a distinct baseline.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from foreco.data.recording import as_segments, check_same_period
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster, make_forecaster, registered_forecasters
@@ -79,12 +85,25 @@ class AccuracyResult:
     rmse_mm : dict mapping (model, R) to ndarray of shape (H,)
     rmse_rad : dict mapping (model, R) to ndarray of shape (H,)
     best_lags : dict mapping model to its best R
+    n_origins : int
+        Origins evaluated (``min(config.n_origins, eligible_origins)``).
+    eligible_origins : int
+        Points of the test recording with a full history and window inside their segment.
+    n_segments, eligible_segments : int
+        Segments of the test recording, and those with at least one eligible origin.
+    notes : tuple of str
+        Segments left out and why (empty when every segment had origins).
     """
 
     config: AccuracyConfig
     rmse_mm: dict[tuple[str, int], np.ndarray]
     rmse_rad: dict[tuple[str, int], np.ndarray]
     best_lags: dict[str, int] = field(default_factory=dict)
+    n_origins: int = 0
+    eligible_origins: int = 0
+    n_segments: int = 1
+    eligible_segments: int = 1
+    notes: tuple[str, ...] = ()
 
     def best_curve(self, model: str, unit: str = "mm") -> np.ndarray:
         """RMSE against window (shape (H,)) at the model's best R."""
@@ -126,29 +145,80 @@ def window_rmse(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.sqrt(np.cumsum(per_step) / np.arange(1, per_step.size + 1))
 
 
-def run_accuracy(train: Trajectory, test: Trajectory, forward_kinematics: Callable[[np.ndarray], np.ndarray],
-                 config: AccuracyConfig = AccuracyConfig(), show_progress: bool = True) -> AccuracyResult:
+def origin_candidates(lengths: Sequence[int], history: int, horizon: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Every admissible origin of segments of ``lengths`` laid end to end.
+
+    Origin ``o`` (an index into the concatenation) is admissible when its ``history`` commands
+    before and its ``horizon`` commands from ``o`` on lie in the same segment.
+
+    Returns
+    -------
+    origins : ndarray of int, shape (N,)
+        Indices into the concatenated segments, increasing.
+    per_segment : ndarray of int, shape (n_segments,)
+        How many of them each segment has.
+    """
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    parts = [np.arange(offsets[k] + history, offsets[k + 1] - horizon + 1)
+             for k in range(len(lengths))]
+    per_segment = np.array([p.size for p in parts], dtype=np.int64)
+    return np.concatenate(parts).astype(np.int64), per_segment
+
+
+def _fit_input(train: Trajectory | Sequence[Trajectory]) -> Any:
+    """What ``Forecaster.fit`` gets: a Trajectory, or the list of training segments."""
+    segments = as_segments(train, "train")
+    return segments[0] if len(segments) == 1 else segments
+
+
+def run_accuracy(train: Trajectory | Sequence[Trajectory],
+                 test: Trajectory | Sequence[Trajectory],
+                 forward_kinematics: Callable[[np.ndarray], np.ndarray],
+                 config: AccuracyConfig = AccuracyConfig(), show_progress: bool = True,
+                 fit: Callable[[str, int], Forecaster] | None = None) -> AccuracyResult:
     """Evaluate every model and R of ``config`` (see the module docstring).
 
     Parameters
     ----------
-    train : Trajectory
-        Training commands (already the alpha share).
-    test : Trajectory
-        Test commands (already the beta share).
-    forward_kinematics : callable
-        ``(N, d) -> (N, 3)`` end-effector positions in metres.
+    train : Trajectory or list of Trajectory
+        Training commands (already the alpha share), one or more segments; passed to each
+        model's ``fit``, which fits inside each segment.
+    test : Trajectory or list of Trajectory
+        Test commands (already the beta share), one or more segments at one period.
+    forward_kinematics : callable or robot
+        ``(N, d) -> (N, 3)`` end-effector positions in metres (or an object with
+        ``forward_kinematics``).
+    fit : callable, optional
+        ``fit(model, R) -> fitted Forecaster``, replacing ``build_model(model, R).fit(train)``
+        (e.g. to reuse fitted models or fit with options).
     """
+    if callable(getattr(forward_kinematics, "forward_kinematics", None)):
+        forward_kinematics = forward_kinematics.forward_kinematics
+    segments = as_segments(test, "test")
+    check_same_period(segments, "test")
+    fit_data = None if fit is not None else _fit_input(train)
     max_lag = max(r for m in config.models
                   for r in candidate_lags(m, config.lags, config.model_lags))
     h = config.max_horizon
-    if len(test) < max_lag + h + 1:
-        raise ConfigError(f"the test stream has {len(test)} commands; the accuracy experiment "
-                          f"needs more than max(lags) + max_horizon = {max_lag + h}")
+    lengths = [len(s) for s in segments]
+    valid, per_segment = origin_candidates(lengths, max_lag, h)
+    if valid.size == 0:
+        raise ConfigError(f"no segment of the test recording ({len(segments)} segment(s), the "
+                          f"longest {max(lengths)} commands) holds max(lags) + max_horizon = "
+                          f"{max_lag + h} commands, which the accuracy experiment needs")
+    notes: tuple[str, ...] = ()
+    left = np.flatnonzero(per_segment == 0)
+    if left.size:
+        names = ", ".join(str(segments[k].metadata.get("segment", k)) for k in left[:10])
+        more = f" (and {left.size - 10} more)" if left.size > 10 else ""
+        notes = (f"accuracy: {left.size} of {len(segments)} test segment(s) "
+                 f"({sum(lengths[k] for k in left)} commands) are shorter than max(lags) + "
+                 f"max_horizon = {max_lag + h} commands and have no origin: segment(s) "
+                 f"{names}{more}",)
     rng = np.random.default_rng(config.seed)
-    valid = np.arange(max_lag, len(test) - h + 1)  # the window [o, o + h) must fit
     origins = np.sort(rng.choice(valid, size=min(config.n_origins, valid.size), replace=False))
-    q = test.q
+    q = np.concatenate([s.q for s in segments]) if len(segments) > 1 else segments[0].q
     truth_q = q[origins[:, None] + np.arange(h)]  # (N, H, d)
     truth_xyz = forward_kinematics(truth_q.reshape(-1, q.shape[1])).reshape(len(origins), h, 3)
     jobs = [(m, r) for m in config.models
@@ -156,7 +226,11 @@ def run_accuracy(train: Trajectory, test: Trajectory, forward_kinematics: Callab
     rmse_mm: dict[tuple[str, int], np.ndarray] = {}
     rmse_rad: dict[tuple[str, int], np.ndarray] = {}
     for model_name, lags in progress_bar(jobs, "accuracy: fit + forecast", show_progress):
-        model = build_model(model_name, lags).fit(train)
+        model = fit(model_name, lags) if fit is not None else \
+            build_model(model_name, lags).fit(fit_data)
+        if model.history_length > max_lag:
+            raise ConfigError(f"{model_name} at R = {lags} needs {model.history_length} "
+                              f"commands of history, more than the {max_lag} every origin has")
         windows = q[origins[:, None] + np.arange(-model.history_length, 0)]  # (N, R, d)
         pred_q = model.predict_batch(windows, h)
         pred_xyz = forward_kinematics(pred_q.reshape(-1, q.shape[1])).reshape(truth_xyz.shape)
@@ -165,7 +239,9 @@ def run_accuracy(train: Trajectory, test: Trajectory, forward_kinematics: Callab
     best = {m: min(candidate_lags(m, config.lags, config.model_lags),
                    key=lambda r: float(rmse_mm[(m, r)].mean()))
             for m in config.models}
-    return AccuracyResult(config, rmse_mm, rmse_rad, best)
+    return AccuracyResult(config, rmse_mm, rmse_rad, best, n_origins=int(origins.size),
+                          eligible_origins=int(valid.size), n_segments=len(segments),
+                          eligible_segments=int(np.count_nonzero(per_segment)), notes=notes)
 
 
 def accuracy_table(result: AccuracyResult, windows: tuple[int, ...] = (1, 5, 10, 25)) -> list[dict[str, Any]]:

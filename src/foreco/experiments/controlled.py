@@ -1,29 +1,45 @@
-"""The paper's controlled experiment: 30 s runs of the inexperienced operator with random
-bursts of exactly K consecutive lost commands (K = 5, 10, 25), comparing policies.
+"""The paper's controlled experiment: 30 s runs of the test operator with random bursts of
+exactly K consecutive lost commands (K = 5, 10, 25), comparing policies.
 
-Each run draws a random 30 s window of the test stream and ``bursts_per_run`` bursts (the
-paper does not say how many bursts a run had; 5 per 30 s is our documented default), each
-followed by at least ``min_gap`` delivered commands (default 50 = 1 s, more than any R in the
-lag grid), so every burst starts from a history of real commands and the experiment measures
-bursts of K, not merged bursts of 2K + 1. ``min_gap = 1`` only keeps bursts from touching.
+The test data is a recording: one :class:`~foreco.data.Trajectory` or a list of segments
+(episodes, runs between pauses) at one period, the period every run is simulated at. Each run
+draws one window inside ONE segment (never across a join): the segment with probability
+proportional to its length among the eligible ones, then the window's start uniformly inside
+it. A run lasts ``run_duration_s`` (rounded to whole periods of the data), or the whole segment
+when the segment is shorter.
+
+Bursts are counted in commands: each run has ``bursts_per_run`` bursts of exactly K lost
+commands (the paper does not say how many bursts a run had; 5 per 30 s is our documented
+default), none in the first ``margin`` commands (the longest forecaster history R, so every
+burst starts from real commands) and each followed by at least ``min_gap`` delivered
+commands (default 50; the gap is in commands, not seconds, because what it protects is the R
+commands of history a forecaster needs after a burst, and R is a count of commands), so the
+experiment measures bursts of K, not merged bursts of 2K + 1. ``min_gap = 1`` only keeps bursts
+from touching. A window too short for ``bursts_per_run`` bursts gets as many as fit; a segment
+too short for one (``margin + K + min_gap`` commands) is left out of that K. Both are reported
+in :attr:`ControlledResult.notes`, never silently: at 20 ms a 30 s run is 1,500 commands, at
+150 ms it is 200, and a 16 s episode at 66.7 ms is 240.
+
 Every policy sees the same windows and the same bursts (common random numbers), so
 differences between policies are not sampling noise. Per-run seeds come from
-``SeedSequence(seed).spawn``, so a run's numbers do not depend on the others.
+``SeedSequence(seed).spawn``, so a run's numbers do not depend on the others; a recording of
+one segment at least one run long draws exactly what earlier versions drew.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from foreco.channel.losses import burst_losses
+from foreco.data.recording import as_segments, check_same_period
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.experiments.metrics import joint_rmse_rad, max_deviation_mm, rmse_mm
 from foreco.experiments.progress import progress_bar
-from foreco.experiments.variants import Variant, as_variant, limit_violations
+from foreco.experiments.variants import Variant, as_variant
 from foreco.forecast.base import Forecaster
 from foreco.recovery.policy import JointLimits
 from foreco.recovery.stream import Status
@@ -31,13 +47,17 @@ from foreco.recovery.stream import Status
 
 @dataclass(frozen=True)
 class ControlledConfig:
-    """Settings of the controlled experiment."""
+    """Settings of the controlled experiment (see the module docstring).
+
+    ``run_duration_s`` is in seconds (whole periods of the data); ``burst_lengths``,
+    ``bursts_per_run`` and ``min_gap`` are in commands at any period.
+    """
 
     burst_lengths: tuple[int, ...] = (5, 10, 25)
     runs: int = 40
     run_duration_s: float = 30.0
     bursts_per_run: int = 5
-    min_gap: int = 50  # delivered commands after each burst: 1 s, longer than any R in the grid
+    min_gap: int = 50  # delivered commands after each burst: more than any R in the grid
     seed: int = 0
     deadline_s: float | None = None  # None: one period (the paper's tau = 0)
 
@@ -55,74 +75,231 @@ class ControlledConfig:
         if not isinstance(self.bursts_per_run, int) or self.bursts_per_run < 1:
             raise ConfigError(f"controlled.bursts_per_run must be an int >= 1, "
                               f"got {self.bursts_per_run!r}")
+        if self.deadline_s is not None and not self.deadline_s >= 0:
+            raise ConfigError(f"controlled.deadline_s must be >= 0, got {self.deadline_s!r}")
 
 
 @dataclass(frozen=True)
 class ControlledRun:
-    """One run: where it sat in the stream and which commands were lost."""
+    """One run: where it sat in the recording and which commands were lost.
+
+    ``start`` is the index of the run's first command inside segment ``segment``; the run is
+    ``delays_s.size`` commands long and has ``n_bursts`` bursts of ``burst_len``.
+    """
 
     burst_len: int
     run: int
     start: int
     delays_s: np.ndarray
+    segment: int = 0
+    n_bursts: int = 0
+
+    @property
+    def n_commands(self) -> int:
+        """Length of the run in commands."""
+        return int(self.delays_s.size)
 
 
-def plan_runs(n_commands: int, n_run: int, config: ControlledConfig, margin: int) -> list[ControlledRun]:
-    """Draw every run's window and bursts from per-run child seeds."""
-    if n_commands < n_run:
-        raise ConfigError(f"the test stream has {n_commands} commands; a "
-                          f"{config.run_duration_s} s run needs {n_run}")
+def run_commands(config: ControlledConfig, period_s: float) -> int:
+    """Commands in a full-length run: ``run_duration_s`` in whole periods (at least 1)."""
+    return max(1, int(round(config.run_duration_s / period_s)))
+
+
+def bursts_that_fit(n_commands: int, burst_len: int, wanted: int, margin: int,
+                    min_gap: int) -> int:
+    """The most bursts, up to ``wanted``, that ``n_commands`` hold (0 when none fits)."""
+    return max(0, min(int(wanted), (int(n_commands) - int(margin)) // (burst_len + min_gap)))
+
+
+def plan_controlled(lengths: int | Sequence[int], n_run: int, config: ControlledConfig,
+                    margin: int) -> tuple[list[ControlledRun], tuple[str, ...]]:
+    """Draw every run's segment, window and bursts from per-run child seeds.
+
+    Parameters
+    ----------
+    lengths : int or sequence of int
+        Commands of each segment (an int: one segment).
+    n_run : int
+        Commands of a full-length run; a shorter segment's runs are the whole segment.
+    margin : int
+        Delivered commands before the first burst (the longest forecaster history).
+
+    Returns
+    -------
+    plans : list of ControlledRun
+        ``len(burst_lengths) * runs`` runs, burst lengths in config order.
+    notes : tuple of str
+        What was left out or shortened, per burst length (empty when nothing was).
+
+    Raises
+    ------
+    ConfigError
+        When no segment holds one burst of some K with its margin and gap.
+    """
+    sizes = np.atleast_1d(np.asarray(lengths, dtype=np.int64))
+    if sizes.ndim != 1 or sizes.size == 0 or np.any(sizes < 1):
+        raise ConfigError(f"'lengths' must be segment lengths >= 1, got {lengths!r}")
+    if isinstance(n_run, bool) or int(n_run) < 1:
+        raise ConfigError(f"'n_run' must be an int >= 1, got {n_run!r}")
+    n_seg = sizes.size
     children = np.random.SeedSequence(config.seed).spawn(len(config.burst_lengths) * config.runs)
-    runs = []
+    runs: list[ControlledRun] = []
+    notes: list[str] = []
     for b, k in enumerate(config.burst_lengths):
+        window = np.minimum(sizes, n_run)
+        fits = np.array([bursts_that_fit(w, k, config.bursts_per_run, margin, config.min_gap)
+                         for w in window])
+        eligible = np.flatnonzero(fits >= 1)
+        if eligible.size == 0:
+            need = margin + k + config.min_gap
+            raise ConfigError(
+                f"controlled: no segment holds a burst of {k} lost commands: a run needs at "
+                f"least margin {margin} + {k} + min_gap {config.min_gap} = {need} commands, "
+                f"the longest of the {n_seg} segment(s) has {int(sizes.max())}")
+        left = n_seg - eligible.size
+        if left:
+            short = np.flatnonzero(fits < 1)
+            notes.append(
+                f"K={k}: {left} of {n_seg} segment(s) ({int(sizes[short].sum())} of "
+                f"{int(sizes.sum())} commands) are shorter than margin {margin} + {k} + min_gap "
+                f"{config.min_gap} = {margin + k + config.min_gap} commands and are left out")
+        weights = sizes[eligible] / sizes[eligible].sum()
+        shortened = fewer = 0
         for r in range(config.runs):
             rng = np.random.default_rng(children[b * config.runs + r])
-            start = int(rng.integers(0, n_commands - n_run + 1))
-            delays = burst_losses(n_run, k, config.bursts_per_run, rng, margin=margin,
-                                  min_gap=config.min_gap)
-            runs.append(ControlledRun(k, r, start, delays))
-    return runs
+            seg = int(eligible[0]) if eligible.size == 1 else \
+                int(eligible[rng.choice(eligible.size, p=weights)])
+            n = int(window[seg])
+            start = int(rng.integers(0, int(sizes[seg]) - n + 1))
+            count = int(fits[seg])
+            delays = burst_losses(n, k, count, rng, margin=margin, min_gap=config.min_gap)
+            runs.append(ControlledRun(k, r, start, delays, seg, count))
+            shortened += n < n_run
+            fewer += count < config.bursts_per_run
+        if shortened:
+            notes.append(f"K={k}: {shortened} of {config.runs} runs lie in a segment shorter "
+                         f"than {n_run} commands ({config.run_duration_s:g} s) and use the "
+                         f"whole segment")
+        if fewer:
+            notes.append(f"K={k}: {fewer} of {config.runs} runs have room for fewer than "
+                         f"{config.bursts_per_run} bursts (with margin {margin} and min_gap "
+                         f"{config.min_gap}) and have as many as fit")
+    return runs, tuple(notes)
+
+
+def plan_runs(n_commands: int | Sequence[int], n_run: int, config: ControlledConfig,
+              margin: int) -> list[ControlledRun]:
+    """The runs of :func:`plan_controlled` (without its notes)."""
+    return plan_controlled(n_commands, n_run, config, margin)[0]
 
 
 @dataclass(frozen=True)
 class ControlledResult:
-    """Rows (one per burst length, run and policy) and the runs that produced them.
+    """Rows (one per burst length, run and policy), the runs that produced them, and notes.
 
-    Row keys: burst_len, run, start, policy, rmse_mm, max_dev_mm, joint_rmse_rad, lost,
-    forecast, hold, stopped, rejoin, violations (slots outside the robot's position, velocity or
-    acceleration limits), peak_accel (largest joint acceleration, rad/s^2).
+    Row keys: burst_len, run, segment, start, n_commands, bursts, policy, rmse_mm, max_dev_mm,
+    joint_rmse_rad, lost, forecast, hold, stopped, rejoin, violations (slots outside the
+    robot's position, velocity or acceleration limits), peak_accel (largest joint acceleration,
+    rad/s^2).
+
+    Attributes
+    ----------
+    notes : tuple of str
+        Segments left out and runs shortened or with fewer bursts (see the module docstring).
+    period_s : float
+        The period every run was simulated at (the data's).
+    n_segments : int
+        Segments in the test recording.
     """
 
     config: ControlledConfig
     rows: list[dict[str, Any]]
     plans: list[ControlledRun]
+    notes: tuple[str, ...] = ()
+    period_s: float = 0.02
+    n_segments: int = 1
 
 
-def run_controlled(test: Trajectory, policies: dict[str, Forecaster | Variant],
-                   forward_kinematics: Callable[[np.ndarray], np.ndarray],
+def _kinematics(forward_kinematics: Any) -> tuple[Callable[[np.ndarray], np.ndarray], Any]:
+    """``(fk, robot or None)`` from a callable or an object with ``forward_kinematics``."""
+    if callable(getattr(forward_kinematics, "forward_kinematics", None)):
+        return forward_kinematics.forward_kinematics, forward_kinematics
+    if not callable(forward_kinematics):
+        raise ConfigError(f"'forward_kinematics' must be a callable (N, d) -> (N, 3) or a "
+                          f"robot model, got {type(forward_kinematics).__name__}")
+    return forward_kinematics, None
+
+
+def _history(q: np.ndarray, start: int) -> np.ndarray:
+    """The two commands the arm executed before a run starting at ``start`` (shape (2, d)):
+    the recording's own, or the first pose repeated where the segment begins (at rest)."""
+    rows = q[max(start - 2, 0):start]
+    first = q[max(start - 2, 0):max(start - 2, 0) + 1]
+    return np.vstack([np.repeat(first, 2 - len(rows), axis=0), rows])
+
+
+def _violations(path: np.ndarray, limits: JointLimits, period_s: float,
+                tol: float = 1e-9) -> int:
+    """Slots of ``path[2:]`` outside the position, velocity or acceleration limits (finite
+    differences at the period, from the two executed commands ``path[:2]`` before them)."""
+    lower, upper, vmax, amax = limits.arrays()
+    bad = np.any((path[2:] < lower - tol) | (path[2:] > upper + tol), axis=1)
+    bad |= np.any(np.abs(np.diff(path, axis=0))[1:] > vmax * period_s + tol, axis=1)
+    bad |= np.any(np.abs(np.diff(path, 2, axis=0)) > amax * period_s ** 2 + tol, axis=1)
+    return int(np.count_nonzero(bad))
+
+
+def run_controlled(test: Trajectory | Sequence[Trajectory],
+                   policies: dict[str, Forecaster | Variant],
+                   forward_kinematics: Any,
                    config: ControlledConfig = ControlledConfig(),
                    show_progress: bool = True,
                    limits: JointLimits | None = None) -> ControlledResult:
-    """Run every policy (a forecaster, or a :class:`Variant` with policy switches) on every
-    planned run (see the module docstring); ``limits`` (default: the Niryo One's, 5 rad/s^2)
-    are the ones violations are counted against."""
+    """Run every policy on every planned run (see the module docstring).
+
+    Parameters
+    ----------
+    test : Trajectory or list of Trajectory
+        The test recording, one or more segments at one period (the experiment's period).
+    policies : dict of str to Forecaster or Variant
+        Fitted forecasters, or :class:`Variant` (forecaster + policy switches), by label.
+    forward_kinematics : callable or robot
+        ``(N, d) -> (N, 3)`` end-effector positions in metres, or a robot model
+        (:func:`foreco.robot.load_robot`), whose forward kinematics and limits are used.
+    limits : JointLimits, optional
+        The limits violations are counted against (default: the robot's, or the Niryo One's
+        when ``forward_kinematics`` is a plain callable).
+    """
+    segments = as_segments(test, "test")
+    period = check_same_period(segments, "test")
+    fk, robot = _kinematics(forward_kinematics)
     variants = {name: as_variant(item) for name, item in policies.items()}
-    limits = limits or JointLimits.from_robot()
-    n_run = int(round(config.run_duration_s / test.period_s))
+    if not variants:
+        raise ConfigError("'policies' is empty")
+    if limits is None:
+        limits = JointLimits.from_robot(robot) if robot is not None else JointLimits.from_robot()
+    d = segments[0].n_joints
+    if limits.n_joints != d:
+        raise ConfigError(f"the limits are for {limits.n_joints} joints but the test recording "
+                          f"has {d} ({', '.join(segments[0].joint_names)})")
+    n_run = run_commands(config, period)
     margin = max(v.forecaster.history_length for v in variants.values())
-    deadline = test.period_s if config.deadline_s is None else config.deadline_s
+    deadline = period if config.deadline_s is None else config.deadline_s
+    plans, notes = plan_controlled([len(s) for s in segments], n_run, config, margin)
     rows = []
-    plans = plan_runs(len(test), n_run, config, margin)
     for plan in progress_bar(plans, "controlled runs", show_progress):
-        ideal_q = test.q[plan.start:plan.start + n_run]
-        ideal_xyz = forward_kinematics(ideal_q)
+        seg_q = segments[plan.segment].q
+        ideal_q = seg_q[plan.start:plan.start + plan.n_commands]
+        before = _history(seg_q, plan.start)
+        ideal_xyz = fk(ideal_q)
         for name, variant in variants.items():
-            result = variant.simulate(ideal_q, plan.delays_s, deadline, test.period_s)
-            xyz = forward_kinematics(result.executed)
-            accel = np.abs(np.diff(np.vstack([ideal_q[:1], ideal_q[:1], result.executed]), 2,
-                                   axis=0)).max() / test.period_s ** 2
+            result = variant.simulate(ideal_q, plan.delays_s, deadline, period)
+            xyz = fk(result.executed)
+            path = np.vstack([before, result.executed])
+            accel = np.abs(np.diff(path, 2, axis=0)).max() / period ** 2
             rows.append({
-                "burst_len": plan.burst_len, "run": plan.run, "start": plan.start,
+                "burst_len": plan.burst_len, "run": plan.run, "segment": plan.segment,
+                "start": plan.start, "n_commands": plan.n_commands, "bursts": plan.n_bursts,
                 "policy": name,
                 "rmse_mm": rmse_mm(ideal_xyz, xyz),
                 "max_dev_mm": max_deviation_mm(ideal_xyz, xyz),
@@ -132,11 +309,10 @@ def run_controlled(test: Trajectory, policies: dict[str, Forecaster | Variant],
                 "hold": result.count(Status.HOLD),
                 "stopped": result.count(Status.STOPPED),
                 "rejoin": result.count(Status.REJOIN),
-                "violations": limit_violations(result.executed, ideal_q[0], limits,
-                                               test.period_s),
+                "violations": _violations(path, limits, period),
                 "peak_accel": float(accel),
             })
-    return ControlledResult(config, rows, plans)
+    return ControlledResult(config, rows, plans, notes, period, len(segments))
 
 
 def summarise_controlled(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -60,3 +61,59 @@ def operator_datasets(config: DatasetConfig, show_progress: bool = True) -> tupl
     """The experienced (training) and inexperienced (test) operators."""
     built = [operator_dataset(p, config) for p in progress_bar(_PROFILES, "data", show_progress)]
     return built[0], built[1]
+
+
+def operator_at_period(profile: str, config: DatasetConfig, period_s: float
+                       ) -> tuple[Trajectory, str]:
+    """A synthetic operator at ``period_s``, and a note saying how it got there.
+
+    The operator is built at ``config.period_s`` (cached) and, when ``period_s`` differs,
+    resampled to it (:func:`foreco.data.resample`: joints interpolated linearly). That is the
+    one rule: the generator's own tracking constants are tuned for 20 ms and it refuses periods
+    above its tracking time, so a 150 ms recording is met by the 20 ms operator resampled, not
+    by a different generator. The note is empty when nothing was resampled.
+    """
+    import math
+
+    from foreco.data.resample import resample
+
+    traj = operator_dataset(profile, config)
+    if math.isclose(float(period_s), config.period_s, rel_tol=1e-9, abs_tol=0.0):
+        return traj, ""
+    out = resample(traj, float(period_s))
+    return out, (f"the synthetic {profile} operator was built at {config.period_s * 1e3:.4g} ms "
+                 f"and resampled to {float(period_s) * 1e3:.4g} ms ({len(out):,} commands)")
+
+
+def model_period_s(model: Any) -> float | None:
+    """The period a fitted or loaded forecaster was trained at (None: not recorded)."""
+    value = getattr(model, "period_s_", None)
+    return None if value is None else float(value)
+
+
+def check_model_period(model: Any, period_s: float, source: str = "the model") -> str:
+    """Refuse a forecaster trained at another period than ``period_s``.
+
+    Returns
+    -------
+    str
+        Empty, or a note when the model does not record its period (fitted on bare arrays,
+        or a file written before models recorded it): then it cannot be checked.
+
+    Raises
+    ------
+    ConfigError
+        If the model records a period other than ``period_s`` (a VAR's coefficients are per
+        period: at another period its forecasts are wrong, not merely worse).
+    """
+    import math
+
+    trained = model_period_s(model)
+    if trained is None:
+        return (f"{source} does not record the period it was trained at; it cannot be checked "
+                f"against {float(period_s) * 1e3:.4g} ms")
+    if not math.isclose(trained, float(period_s), rel_tol=1e-6):
+        raise ConfigError(f"{source} was trained at {trained * 1e3:.4g} ms but the data runs at "
+                          f"{float(period_s) * 1e3:.4g} ms; train it at this period (or resample "
+                          f"the data to {trained * 1e3:.4g} ms with --period-ms / period_s)")
+    return ""

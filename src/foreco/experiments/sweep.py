@@ -12,10 +12,22 @@ Reproducibility: run ``k`` of the sweep (``k = cell_index * repetitions + repeti
 ``SeedSequence(seed).spawn(total_runs)[k]``, so a cell's numbers do not depend on how the
 sweep is split, ordered or resumed.
 
-Results: ``output_dir/spec.json`` and one Parquet file per finished cell under
-``output_dir/chunks/cell-XXXX.parquet``, written atomically. Rerunning the same spec into the
+Results (:mod:`foreco.experiments.sweep_store`): ``output_dir/spec.json`` and one Parquet file
+per finished cell under ``output_dir/chunks/cell-XXXX.parquet``, written atomically. Rerunning the same spec into the
 same folder skips finished cells (a killed sweep loses at most the cells in flight); a
 different spec into the same folder raises :class:`ConfigError`.
+
+Data: the test data is a recording (``test_trajectory``, any file or LeRobot folder
+:func:`foreco.data.load_recording` reads, split into segments at its pauses; default the
+synthetic inexperienced operator) and the policies are trained on ``train_trajectory`` (default
+the synthetic experienced operator; the same file as the test one is split by segment at
+``alpha``). Every segment of the test recording is used, at the recording's own period: the
+802.11 model, the AP queue, the deadline and the policies all run at it (``period_s``
+resamples every recording to another period, explicitly). A repetition draws ONE delay
+sequence over the test segments laid end to end (the channel runs on; the pauses between
+segments are not simulated) and the recovery runs inside each segment, restarting at each
+segment's first command, never across a join; a run's metrics are over all its commands.
+``output_dir/data.json`` and the report say which segments were used and anything left out.
 
 Joint limits: the recovery core forecasts without bounds, and VAR's recursive forecast can
 diverge over bursts of hundreds of misses (mostly jammed cells); the arm executes the command
@@ -31,7 +43,7 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
@@ -40,13 +52,20 @@ import numpy as np
 from foreco.config import config_hash, config_to_dict
 from foreco.errors import ConfigError
 from foreco.experiments.metrics import longest_run
+from foreco.experiments.sweep_data import (SYNTHETIC_PERIOD_S, SweepData, describe_data,
+                                           load_sweep_data)
+# the results store, re-exported: ``sweep.load_results(folder)`` etc. as before
+from foreco.experiments.sweep_store import (SPEC_METADATA_KEY, chunk_path,  # noqa: F401
+                                            load_results, load_spec, pending_cells,
+                                            prepare_output, require_pyarrow, write_chunk)
 
 #: R of the VAR policy when the spec does not say: the accuracy-selected R of the demo
 DEFAULT_LAGS = 5
 #: spec fields that do not change any number (excluded from the config hash)
 _NON_SCIENCE = ("cache_dir", "chunk_size")
-#: schema-metadata key of the spec JSON in every chunk
-SPEC_METADATA_KEY = b"foreco.sweep.spec"
+#: fields added after the first release: left out of the config hash at these defaults, so the
+#: hash (and a resumed results folder) of an older spec stays what it was
+_HASH_DEFAULTS = {"train_trajectory": None, "pauses": "split", "robot": "niryo_one"}
 
 _DEFAULT_T_IF_S = tuple(float(f"{v:.3g}") for v in np.geomspace(9e-6, 0.05, 10))
 _DEFAULT_P_IF = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -86,9 +105,12 @@ class SweepSpec:
     queue_size, transport_delay_s : int, float
         AP buffer Q and transport delay D.
     n_commands : int, optional
-        Commands of the test trajectory (the inexperienced operator); None is all 187,109.
+        Commands of the test data: the first ``n_commands`` commands of its segments in order
+        (the last one used is cut; the report says so); None is all of them (187,109 for the
+        inexperienced operator).
     alpha : float
-        Train every policy on this leading fraction of the experienced operator.
+        Train every policy on this leading fraction of the experienced operator (of the
+        training recording, split by segment; see ``train_trajectory``).
     seed : int
         Seed of the delay draws.
     data_seed : int
@@ -97,9 +119,23 @@ class SweepSpec:
         Dataset cache (does not enter the config hash).
     chunk_size : int, optional
         Rows per Parquet row group; None is one row group per cell (not hashed).
+    period_s : float, optional
+        Omega. None (the default) is the test data's own period (20 ms for the synthetic
+        operators); a value resamples the recordings to it (explicitly, linear
+        interpolation) or builds the synthetic operators at it.
     test_trajectory : str, optional
-        A trajectory file (any format ``foreco.data.load_trajectory`` reads; for a segmented
-        log, its longest segment) replacing the synthetic inexperienced operator.
+        A recording (any file or LeRobot folder ``foreco.data.load_recording`` reads) replacing
+        the synthetic inexperienced operator; every segment of it is used, at its period.
+    train_trajectory : str, optional
+        A recording the policies are trained on (its first ``alpha`` share, by segment),
+        replacing the synthetic experienced operator (which, at a recording's period other
+        than 20 ms, is built at 20 ms and resampled to it). The same path as
+        ``test_trajectory``: train on its first ``alpha`` share and test on the rest.
+    pauses : str
+        ``"split"`` (default): a recording's pauses split it into segments; ``"hold"``: they
+        are filled with the held pose (see :func:`foreco.data.load_recording`).
+    robot : str
+        Robot model (name or URDF path) of the forward kinematics and joint limits.
     models : tuple of str
         Trained model files (``foreco train ... -o model.npz``); each replaces the policy of
         the same registry name (e.g. a saved VAR replaces ``"var"``), which must be listed in
@@ -122,9 +158,12 @@ class SweepSpec:
     data_seed: int = 0
     cache_dir: str = ".cache/foreco"
     chunk_size: int | None = None
-    period_s: float = field(default=0.02)
+    period_s: float | None = None
     test_trajectory: str | None = None
     models: tuple[str, ...] = ()
+    train_trajectory: str | None = None
+    pauses: str = "split"
+    robot: str = "niryo_one"
 
     def __post_init__(self) -> None:
         from foreco.forecast.base import registered_forecasters
@@ -162,8 +201,17 @@ class SweepSpec:
                               f"got {self.transport_delay_s!r}")
         if not 0.0 < self.alpha <= 1.0:
             raise ConfigError(f"sweep.alpha must be in (0, 1], got {self.alpha!r}")
-        if not self.period_s > 0:
-            raise ConfigError(f"sweep.period_s must be > 0, got {self.period_s!r}")
+        if self.period_s is not None and (isinstance(self.period_s, bool)
+                                          or not isinstance(self.period_s, (int, float))
+                                          or not self.period_s > 0):
+            raise ConfigError(f"sweep.period_s must be > 0 (or left out: the data's own), "
+                              f"got {self.period_s!r}")
+        from foreco.data.recording import PAUSE_RULES
+
+        if self.pauses not in PAUSE_RULES:
+            raise ConfigError(f"sweep.pauses must be one of {PAUSE_RULES}, got {self.pauses!r}")
+        if not isinstance(self.robot, str) or not self.robot:
+            raise ConfigError(f"sweep.robot must be a robot name or URDF path, got {self.robot!r}")
 
     @property
     def n_cells(self) -> int:
@@ -180,8 +228,18 @@ class SweepSpec:
         return DEFAULT_LAGS if self.lags is None else self.lags
 
     @property
+    def resolved_period_s(self) -> float:
+        """Omega of this sweep: ``period_s``, else the test data's own period (loaded)."""
+        if self.period_s is not None:
+            return float(self.period_s)
+        if self.test_trajectory is None and self.train_trajectory is None:
+            return SYNTHETIC_PERIOD_S
+        return sweep_data(self).period_s
+
+    @property
     def deadline(self) -> float:
-        return self.period_s if self.deadline_s is None else self.deadline_s
+        """tau: ``deadline_s``, else one period."""
+        return self.resolved_period_s if self.deadline_s is None else self.deadline_s
 
     def cell(self, index: int) -> tuple[int, float, float]:
         """``(robots, t_if_s, p_if)`` of cell ``index`` (robots slowest, p_if fastest)."""
@@ -219,16 +277,32 @@ def quick_spec(base: SweepSpec | None = None) -> SweepSpec:
 def spec_hash(spec: SweepSpec) -> str:
     """Config hash over the fields that change the numbers (input files by their contents)."""
     plain = {k: v for k, v in config_to_dict(spec).items() if k not in _NON_SCIENCE}
+    for name, default in _HASH_DEFAULTS.items():
+        if plain.get(name) == default:
+            plain.pop(name)
+    if plain["period_s"] is None and spec.test_trajectory is None \
+            and spec.train_trajectory is None:
+        plain["period_s"] = SYNTHETIC_PERIOD_S  # the same numbers as the explicit 20 ms
     files = [f for f in (spec.test_trajectory, *spec.models) if f]
+    if spec.train_trajectory:
+        files.append(spec.train_trajectory)
     plain["input_sha256"] = [_file_digest(f) for f in files]
     return config_hash(plain)
 
 
 def _file_digest(path: str) -> str:
+    """SHA-256 of a file, or of every file under a folder (a LeRobot dataset), by name."""
     import hashlib
 
+    root = Path(path)
     try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        if root.is_dir():
+            digest = hashlib.sha256()
+            for item in sorted(p for p in root.rglob("*") if p.is_file()):
+                digest.update(str(item.relative_to(root)).encode() + b"\0")
+                digest.update(hashlib.sha256(item.read_bytes()).digest())
+            return digest.hexdigest()
+        return hashlib.sha256(root.read_bytes()).hexdigest()
     except OSError as exc:
         raise ConfigError(f"sweep: cannot read input file {path!r}: {exc}") from exc
 
@@ -252,18 +326,47 @@ def run_seed_sequence(spec: SweepSpec, index: int) -> np.random.SeedSequence:
 
 
 # ---------------------------------------------------------------------------------------------
+# data and worker context: built once per process, keyed by spec hash
+# ---------------------------------------------------------------------------------------------
+_DATA: dict[str, SweepData] = {}
+
+
+def sweep_data(spec: SweepSpec) -> SweepData:
+    """The (cached) recordings of ``spec`` in this process."""
+    key = spec_hash(spec)
+    if key not in _DATA:
+        _DATA.clear()
+        _DATA[key] = load_sweep_data(spec)
+    return _DATA[key]
+
+
+
+# ---------------------------------------------------------------------------------------------
 # worker context: built once per process, keyed by spec hash
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SweepContext:
-    """What every task of a spec needs: the test trajectory, fitted policies, ideal FK."""
+    """What every task needs: the test segments, fitted policies, ideal FK, the period.
 
-    q: np.ndarray  # (T, d) test commands
+    ``q`` holds the test segments end to end and ``bounds`` their edges (``q[bounds[k]:
+    bounds[k + 1]]`` is segment k); every policy runs inside each segment.
+    """
+
+    q: np.ndarray  # (T, d) test commands, segments end to end
     ideal_xyz: np.ndarray  # (T, 3) end-effector positions of q, metres
     policies: dict[str, Any]
     forward_kinematics: Callable[[np.ndarray], np.ndarray]
     limits: tuple[np.ndarray, np.ndarray]  # joint (lower, upper), shape (d,) each
     joint_limits: Any  # JointLimits that violations are counted against
+    period_s: float = SYNTHETIC_PERIOD_S
+    bounds: tuple[int, ...] = ()
+    notes: tuple[str, ...] = ()
+
+    @property
+    def segment_bounds(self) -> list[tuple[int, int]]:
+        """``(start, stop)`` of every segment in ``q``."""
+        edges = self.bounds or (0, len(self.q))
+        return list(zip(edges[:-1], edges[1:]))
 
 
 _CONTEXTS: dict[str, SweepContext] = {}
@@ -278,35 +381,81 @@ def sweep_context(spec: SweepSpec) -> SweepContext:
     return _CONTEXTS[key]
 
 
+def make_context(test: Any, policies: dict[str, Any], robot: Any = "niryo_one",
+                 limits: Any = None, notes: Sequence[str] = ()) -> SweepContext:
+    """A context from data in memory: test segments and fitted policies.
+
+    Parameters
+    ----------
+    test : Trajectory or list of Trajectory
+        Test segments at one period (the sweep's period).
+    policies : dict of str to Forecaster or Variant
+        Fitted policies by label.
+    robot : str, Robot or callable
+        Robot name / URDF path / model (forward kinematics, joint position limits and the
+        limits violations are counted against), or a bare forward-kinematics callable (then
+        ``limits`` is required).
+    limits : JointLimits, optional
+        Default: the robot's (:meth:`JointLimits.from_robot`).
+    """
+    from foreco.data.recording import as_segments, check_same_period
+    from foreco.experiments.variants import as_variant
+
+    segments = as_segments(test, "test")
+    period = check_same_period(segments, "test")
+    variants = {name: as_variant(item) for name, item in policies.items()}
+    if not variants:
+        raise ConfigError("'policies' is empty")
+    if isinstance(robot, (str, os.PathLike)):
+        from foreco.robot import load_robot
+
+        robot = load_robot(robot)
+    if hasattr(robot, "forward_kinematics"):
+        fk = robot.forward_kinematics
+        bounds_q = (np.asarray(robot.lower, float), np.asarray(robot.upper, float))
+        if limits is None:
+            from foreco.recovery.policy import JointLimits
+
+            limits = JointLimits.from_robot(robot)
+    else:
+        if limits is None:
+            raise ConfigError("'limits' is required when 'robot' is a bare forward-kinematics "
+                              "callable")
+        fk = robot
+        bounds_q = tuple(np.asarray(a, float) for a in limits.arrays()[:2])
+    d = segments[0].n_joints
+    if bounds_q[0].size != d:
+        raise ConfigError(f"the robot has {bounds_q[0].size} joints but the test data has {d} "
+                          f"({', '.join(segments[0].joint_names)})")
+    q = np.ascontiguousarray(np.concatenate([s.q for s in segments]), dtype=np.float64)
+    edges = tuple(int(e) for e in np.concatenate([[0], np.cumsum([len(s) for s in segments])]))
+    return SweepContext(q, np.asarray(fk(q)), variants, fk, bounds_q, limits, float(period),
+                        edges, tuple(notes))
+
+
 def _build_context(spec: SweepSpec) -> SweepContext:
     from foreco.experiments.accuracy import build_model
-    from foreco.experiments.datasets import DatasetConfig, operator_datasets
     from foreco.experiments.variants import build_variants
-    from foreco.recovery.policy import JointLimits
     from foreco.robot import load_robot
 
-    n_data = 187_109 if spec.n_commands is None else max(spec.n_commands, 1000)
-    data = DatasetConfig(n_commands=n_data, period_s=spec.period_s, seed=spec.data_seed,
-                         cache_dir=spec.cache_dir)
-    experienced, inexperienced = operator_datasets(data, show_progress=False)
-    train = experienced.split(spec.alpha)[0] if spec.alpha < 1.0 else experienced
-    test = _load_test_trajectory(spec.test_trajectory) if spec.test_trajectory else inexperienced
-    q = np.ascontiguousarray(test.q[:spec.n_commands or len(test)], dtype=np.float64)
+    data = sweep_data(spec)
     loaded = _load_models(spec)
+    notes = list(data.notes) + _model_notes(spec, data.period_s)
+    fit_on = data.train[0] if len(data.train) == 1 else data.train
+    robot = load_robot(spec.robot)
     policies = build_variants(spec.policies, lambda name: loaded[name] if name in loaded
-                              else build_model(name, spec.resolved_lags).fit(train))
-    robot = load_robot("niryo_one")
-    fk = robot.forward_kinematics
-    return SweepContext(q, np.asarray(fk(q)), policies, fk,
-                        (np.asarray(robot.lower, float), np.asarray(robot.upper, float)),
-                        JointLimits.from_robot(robot))
+                              else build_model(name, spec.resolved_lags).fit(fit_on), robot)
+    return make_context(data.test, policies, robot, notes=notes)
 
 
-def _load_test_trajectory(path: str):
-    from foreco.data import load_trajectory
+def _model_notes(spec: SweepSpec, period_s: float) -> list[str]:
+    """Check every model file against the sweep's period (ConfigError when it differs)."""
+    from foreco.experiments.datasets import check_model_period
+    from foreco.forecast import load_forecaster
 
-    loaded = load_trajectory(path)
-    return max(loaded, key=len) if isinstance(loaded, list) else loaded
+    notes = [check_model_period(load_forecaster(path), period_s, f"sweep.models {path!r}")
+             for path in spec.models]
+    return [n for n in notes if n]
 
 
 def _load_models(spec: SweepSpec) -> dict[str, Any]:
@@ -381,42 +530,114 @@ def run_metrics(q: np.ndarray, ideal_xyz: np.ndarray, executed: np.ndarray,
             "clipped_fraction": clipped / n}
 
 
-def cell_model(spec: SweepSpec, robots: int, t_if_s: float, p_if: float) -> Any:
-    """The 802.11 model of one cell (saturated solution where the load exceeds capacity)."""
+def cell_model(spec: SweepSpec, robots: int, t_if_s: float, p_if: float,
+               period_s: float | None = None) -> Any:
+    """The 802.11 model of one cell (saturated solution where the load exceeds capacity), at
+    ``period_s`` (default: the sweep's period, :attr:`SweepSpec.resolved_period_s`)."""
     from foreco.channel import ieee80211_model
 
-    return ieee80211_model(spec.profile, robots, p_if, t_if_s=t_if_s, period_s=spec.period_s,
+    period = spec.resolved_period_s if period_s is None else float(period_s)
+    return ieee80211_model(spec.profile, robots, p_if, t_if_s=t_if_s, period_s=period,
                            allow_overload=True)
 
 
 def run_cell(task: CellTask) -> tuple[int, list[dict[str, Any]]]:
     """Every repetition x policy of one cell; returns ``(cell_index, rows)``."""
+    spec = task.spec
+    return int(task.cell_index), cell_rows(spec, sweep_context(spec), task.cell_index)
+
+
+def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
+              config_hash_: str | None = None) -> list[dict[str, Any]]:
+    """Every repetition x policy of one cell of ``spec``'s grid on the data of ``ctx``.
+
+    Each repetition draws one delay sequence (802.11 model and AP queue at ``ctx.period_s``)
+    over the test segments end to end; each policy runs inside every segment (see the module
+    docstring). ``config_hash_`` tags the rows (default :func:`spec_hash`).
+    """
     from foreco import __version__
     from foreco.channel import command_delays
     from foreco.experiments.variants import limit_violations
 
-    spec, ci = task.spec, int(task.cell_index)
-    ctx = sweep_context(spec)
+    ci = int(cell_index)
     robots, t_if, p_if = spec.cell(ci)
-    model = cell_model(spec, robots, t_if, p_if)
+    period = ctx.period_s
+    deadline = period if spec.deadline_s is None else spec.deadline_s
+    model = cell_model(spec, robots, t_if, p_if, period)
     n = len(ctx.q)
-    key = spec_hash(spec)
+    parts = ctx.segment_bounds
+    key = spec_hash(spec) if config_hash_ is None else config_hash_
     rows = []
     for rep in range(spec.repetitions):
         k = run_index(spec, ci, rep)
         rng = np.random.default_rng(run_seed_sequence(spec, k))
-        delays = command_delays(model, n, spec.period_s, spec.queue_size,
-                                spec.transport_delay_s, rng)
+        delays = command_delays(model, n, period, spec.queue_size, spec.transport_delay_s, rng)
+        missed = delays > deadline
+        longest = max(longest_run(missed[a:b]) for a, b in parts)
         for name, variant in ctx.policies.items():
-            executed = variant.simulate(ctx.q, delays, spec.deadline, spec.period_s).executed
-            metrics = run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, spec.deadline,
+            if len(parts) == 1:
+                executed = variant.simulate(ctx.q, delays, deadline, period).executed
+            else:
+                executed = np.concatenate([variant.simulate(ctx.q[a:b], delays[a:b], deadline,
+                                                            period).executed
+                                           for a, b in parts])
+            metrics = run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, deadline,
                                   ctx.forward_kinematics, ctx.limits)
-            metrics["limit_violations"] = limit_violations(executed, ctx.q[0], ctx.joint_limits,
-                                                           spec.period_s)
+            metrics["longest_miss_run"] = longest  # inside a segment, never across a join
+            metrics["limit_violations"] = sum(
+                limit_violations(executed[a:b], ctx.q[a], ctx.joint_limits, period)
+                for a, b in parts)
             rows.append({"cell_index": ci, "robots": robots, "t_if_s": t_if, "p_if": p_if,
                          "repetition": rep, "policy": name, **metrics, "run_seed": k,
                          "seed": spec.seed, "config_hash": key, "foreco_version": __version__})
-    return ci, rows
+    return rows
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Rows of an in-memory sweep (:func:`sweep_in_memory`) and what it ran on.
+
+    ``rows`` have the Parquet schema's keys (one per cell x repetition x policy); ``data`` is
+    :func:`describe_data` of the test segments (period, segments, commands, notes).
+    """
+
+    spec: SweepSpec
+    rows: list[dict[str, Any]]
+    period_s: float
+    data: dict[str, Any]
+    notes: tuple[str, ...] = ()
+
+
+def sweep_in_memory(spec: SweepSpec, test: Any, policies: dict[str, Any],
+                    robot: Any = "niryo_one", limits: Any = None,
+                    cells: Iterable[int] | None = None, show_progress: bool = True,
+                    config_hash_: str | None = None) -> SweepResult:
+    """Run ``spec``'s grid (robots, interference, repetitions, channel settings; its data
+    fields are ignored) on test segments and fitted policies in memory, in this process.
+
+    Parameters
+    ----------
+    test : Trajectory or list of Trajectory
+        Every segment is used, at its (one) period: the sweep's period.
+    policies : dict of str to Forecaster or Variant
+    robot, limits
+        As for :func:`make_context`.
+    cells : iterable of int, optional
+        Cell indices to run (default all).
+    config_hash_ : str, optional
+        Tag of the rows (default ``spec_hash(spec)``, which does not see data in memory).
+    """
+    from foreco.experiments.progress import progress_bar
+
+    ctx = make_context(test, policies, robot, limits)
+    wanted = list(range(spec.n_cells)) if cells is None else [int(c) for c in cells]
+    rows: list[dict[str, Any]] = []
+    for ci in progress_bar(wanted, "sweep cells", show_progress):
+        rows.extend(cell_rows(spec, ctx, ci, config_hash_))
+    from foreco.data.recording import as_segments
+
+    data = describe_data(as_segments(test, "test"), None, ctx.period_s, ctx.notes)
+    return SweepResult(spec, rows, ctx.period_s, data, ctx.notes)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -452,103 +673,6 @@ class LocalExecutor:
 
 
 # ---------------------------------------------------------------------------------------------
-# results store
-# ---------------------------------------------------------------------------------------------
-def chunk_path(output_dir: str | Path, cell_index: int) -> Path:
-    """Parquet file of one finished cell."""
-    return Path(output_dir) / "chunks" / f"cell-{cell_index:04d}.parquet"
-
-
-def _schema(spec_text: str):
-    import pyarrow as pa
-
-    fields = [("cell_index", pa.int64()), ("robots", pa.int64()), ("t_if_s", pa.float64()),
-              ("p_if", pa.float64()), ("repetition", pa.int64()), ("policy", pa.string()),
-              ("rmse_mm", pa.float64()), ("max_dev_mm", pa.float64()),
-              ("joint_rmse_rad", pa.float64()), ("on_time_fraction", pa.float64()),
-              ("late_fraction", pa.float64()), ("lost_fraction", pa.float64()),
-              ("longest_miss_run", pa.int64()), ("clipped_fraction", pa.float64()),
-              ("limit_violations", pa.int64()), ("run_seed", pa.int64()), ("seed", pa.int64()),
-              ("config_hash", pa.string()), ("foreco_version", pa.string())]
-    return pa.schema(fields, metadata={SPEC_METADATA_KEY: spec_text.encode()})
-
-
-def write_chunk(output_dir: str | Path, spec: SweepSpec, cell_index: int,
-                rows: Sequence[dict[str, Any]]) -> Path:
-    """Write one cell's rows atomically."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from foreco.fileio import atomic_open
-
-    schema = _schema(spec_json(spec))
-    table = pa.Table.from_pylist(list(rows), schema=schema)
-    path = chunk_path(output_dir, cell_index)
-    with atomic_open(path) as handle:
-        pq.write_table(table, handle, row_group_size=spec.chunk_size)
-    return path
-
-
-def prepare_output(spec: SweepSpec, output_dir: str | Path) -> Path:
-    """Create ``output_dir`` with ``spec.json``, or check the one there is the same spec."""
-    from foreco.fileio import atomic_write_text
-
-    out = Path(output_dir)
-    path = out / "spec.json"
-    if path.is_file():
-        try:
-            found = json.loads(path.read_text()).get("config_hash")
-        except (ValueError, AttributeError) as exc:
-            raise ConfigError(f"{str(path)!r} is not a sweep spec.json: {exc}") from exc
-        if found != spec_hash(spec):
-            raise ConfigError(f"{str(out)!r} holds results of another sweep (config hash "
-                              f"{found!r}, this spec is {spec_hash(spec)!r}); use a new "
-                              f"--output-dir or the same spec to resume")
-    else:
-        atomic_write_text(path, spec_json(spec) + "\n")
-    (out / "chunks").mkdir(parents=True, exist_ok=True)
-    return out
-
-
-def pending_cells(spec: SweepSpec, output_dir: str | Path,
-                  cells: Iterable[int] | None = None) -> list[int]:
-    """Cells (of ``cells``, default all) whose chunk does not exist yet."""
-    wanted = range(spec.n_cells) if cells is None else cells
-    return [int(c) for c in wanted if not chunk_path(output_dir, c).is_file()]
-
-
-def require_pyarrow() -> None:
-    """Fail at set-up with the extra to install when pyarrow (the results store) is missing."""
-    import importlib.util
-
-    if importlib.util.find_spec("pyarrow") is None:
-        raise ConfigError("the sweep stores its results as Parquet and needs pyarrow: "
-                          "pip install 'foreco[sweep]'")
-
-
-def load_results(output_dir: str | Path):
-    """Every finished cell as one ``pyarrow.Table``, in cell order (spec in the metadata)."""
-    require_pyarrow()
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    files = sorted((Path(output_dir) / "chunks").glob("cell-*.parquet"))
-    if not files:
-        raise FileNotFoundError(f"no sweep results under {str(output_dir)!r}/chunks")
-    return pa.concat_tables([pq.read_table(f) for f in files])
-
-
-def load_spec(output_dir: str | Path) -> SweepSpec:
-    """The spec a results folder was made with."""
-    from foreco.config import config_from_mapping
-
-    path = Path(output_dir) / "spec.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{str(path)!r} does not exist")
-    return config_from_mapping(SweepSpec, json.loads(path.read_text())["spec"], str(path))
-
-
-# ---------------------------------------------------------------------------------------------
 # driver
 # ---------------------------------------------------------------------------------------------
 def run_sweep(spec: SweepSpec, output_dir: str | Path, executor: Any = None,
@@ -564,14 +688,26 @@ def run_sweep(spec: SweepSpec, output_dir: str | Path, executor: Any = None,
         Run only these cell indices (any order); default all.
     report : bool
         Afterwards call ``foreco.experiments.sweep_report.write_report`` if it exists.
+    out : file, optional
+        Where the data notes go (default stdout).
+
+    The data the sweep runs on (period, every test and training segment, notes) is written
+    to ``output_dir/data.json`` and its notes printed before the cells run.
     """
     require_pyarrow()
     import sys
 
     from foreco.experiments.progress import progress_bar
+    from foreco.fileio import atomic_write_text
 
     out_stream = sys.stdout if out is None else out
     folder = prepare_output(spec, output_dir)
+    data = sweep_data(spec)
+    notes = list(data.notes) + _model_notes(spec, data.period_s)  # a wrong period fails here
+    atomic_write_text(folder / "data.json", json.dumps(
+        describe_data(data.test, data.train, data.period_s, notes), indent=2) + "\n")
+    for note in notes:
+        print(f"sweep: {note}", file=out_stream)
     todo = pending_cells(spec, folder, cells)
     executor = LocalExecutor() if executor is None else executor
     tasks = [CellTask(spec, c) for c in todo]

@@ -395,6 +395,27 @@ def _distinct(table: Any, column: str) -> list[Any]:
     return sorted({v for v in table.column(column).to_pylist() if v is not None}, key=str)
 
 
+def _data_lines(folder: Path) -> list[str]:
+    """The "Data" section from ``data.json`` (period, segments used, notes); empty if absent."""
+    path = folder / "data.json"
+    if not path.is_file():
+        return []
+    try:
+        data = json.loads(path.read_text())
+    except ValueError:
+        return ["", "## Data", "", f"- **warning**: {path.name} is not valid JSON"]
+    lines = ["", "## Data", "", f"- period: {float(data.get('period_s', 0)) * 1e3:.4g} ms "
+                                f"(the 802.11 model, the queue, the deadline and the policies "
+                                f"all run at it)"]
+    for role in ("test", "train"):
+        part = data.get(role)
+        if isinstance(part, dict):
+            source = f" from `{part['source']}`" if part.get("source") else ""
+            lines.append(f"- {role} data used: {part.get('description', '?')}{source}")
+    lines += [f"- note: {note}" for note in data.get("notes", [])]
+    return lines
+
+
 def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "var") -> Path:
     """Write ``heatmaps.png`` and ``report.md`` into a sweep results folder.
 
@@ -455,6 +476,7 @@ def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "v
                      f"not the spec's {spec_hash!r}")
     if len(hashes) > 1:
         lines.append(f"- **warning**: the rows mix {len(hashes)} config hashes")
+    lines += _data_lines(folder)
     repetitions = (f"{int(cols['n'].min())}" if cols["n"].min() == cols["n"].max()
                    else f"{int(cols['n'].min())} to {int(cols['n'].max())}")
     lines += [

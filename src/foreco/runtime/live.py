@@ -16,6 +16,17 @@ losses, up to ``n_bursts`` per run, >= ``min_gap`` commands apart) and ``jammer`
 model with a strong interferer: ``stations`` robots, ``p_if``, ``t_if_s``, AP queue; late and
 lost commands, like the paper's jammer experiment); ``gilbert`` (Gilbert-Elliott bursts).
 
+Data and period: ``source`` is the built-in inexperienced operator (20 ms) or any recording
+(file or LeRobot folder), replayed at ITS period: ``period_s`` (``--period-ms``) resamples it
+explicitly, so the send period, the agent's tick, the link's channel model (the jammer's 802.11
+model included) and the servo all follow the data, and no other period can be given. A
+recording of several segments is replayed whole, in order, each join held for
+``join_hold_s`` (:func:`foreco.runtime.controller.load_replay`); the report says what was
+replayed. The FoReCo model (``model_file``) must have been trained at that period: a model
+file that records another period is refused with a clear error (one that records none is used
+with a note). Without a model file, FoReCo is VAR(R) on the synthetic experienced operator at
+that period (built at 20 ms and resampled when the data's period differs).
+
 Metric: the *ideal* trajectory is the controller's commands run through the same servo model
 (same configuration and initial pose) over a perfect link; ``rmse_robot_mm`` is the end-effector
 RMSE of the robot's recorded joint states against it, period by period. ``rmse_commands_mm``
@@ -36,7 +47,7 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.runtime.link import LinkConfig, burst_count_for
 
-__all__ = ["LiveConfig", "run_live", "run_pipeline", "scenario_link"]
+__all__ = ["LiveConfig", "resolve_live", "run_live", "run_pipeline", "scenario_link"]
 
 
 @dataclass(frozen=True)
@@ -44,7 +55,8 @@ class LiveConfig:
     """Settings of :func:`run_live`."""
 
     duration_s: float = 30.0
-    period_s: float = 0.02
+    #: None: the source's own period; a value resamples the source to it
+    period_s: float | None = None
     scenarios: tuple = ("bursts5", "bursts10", "bursts25", "jammer")
     seed: int = 0
     source: str = "inexperienced"
@@ -62,6 +74,8 @@ class LiveConfig:
     output_dir: str = "results/live"
     figure: bool = True
     transport: str = "udp"
+    pauses: str = "split"
+    join_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
         from foreco.runtime.transport import TRANSPORTS
@@ -71,25 +85,61 @@ class LiveConfig:
         if self.transport not in TRANSPORTS:
             raise ConfigError(f"'live.transport' must be one of {list(TRANSPORTS)}, got "
                               f"{self.transport!r}")
+        if self.period_s is not None and (isinstance(self.period_s, bool)
+                                          or not float(self.period_s) > 0):
+            raise ConfigError(f"'live.period_s' must be > 0 (or None: the source's own), got "
+                              f"{self.period_s!r}")
         for name in self.scenarios:
-            scenario_link(self, name)  # raises on an unknown scenario
+            if self.period_s is None:
+                _scenario_kind(name)  # the name; its size is checked once the period is known
+            else:
+                scenario_link(self, name)  # raises on an unknown or too long scenario
 
     @property
     def n_commands(self) -> int:
-        """Commands per run."""
+        """Commands per run (needs the period: see :func:`resolve_live`)."""
+        if self.period_s is None:
+            raise ConfigError("'live.period_s' is not resolved yet: the period comes from the "
+                              "source (resolve_live)")
         return max(1, int(round(self.duration_s / self.period_s)))
+
+
+def _scenario_kind(name: str) -> tuple[str, int | None]:
+    """``("bursts", K)``, ``("jammer", None)``, ...; raises on an unknown scenario name."""
+    if isinstance(name, str) and name.startswith("bursts"):
+        try:
+            return "bursts", int(name[len("bursts"):])
+        except ValueError:
+            raise ConfigError(f"scenario {name!r}: write burstsK with K an integer, e.g. "
+                              f"bursts10") from None
+    if name in ("jammer", "gilbert", "perfect"):
+        return name, None
+    raise ConfigError(f"unknown scenario {name!r}; use burstsK (e.g. bursts10), jammer, "
+                      f"gilbert or perfect")
+
+
+def resolve_live(config: LiveConfig):
+    """``(config at the source's period, replay)``: load the source once, take its period.
+
+    Returns
+    -------
+    LiveConfig
+        ``config`` with ``period_s`` set to the replayed data's period.
+    Replay
+        :func:`foreco.runtime.controller.load_replay` of the source.
+    """
+    from foreco.runtime.controller import load_replay
+
+    replay = load_replay(config.source, config.period_s, config.pauses, config.join_hold_s)
+    return dataclasses.replace(config, period_s=replay.period_s), replay
 
 
 def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
     """The link config of scenario ``name`` (``burstsK``, ``jammer``, ``gilbert``, ``perfect``)."""
+    kind, k = _scenario_kind(name)
     n = config.n_commands
     common = dict(seed=config.seed, n_commands=n, period_s=config.period_s)
-    if name.startswith("bursts"):
-        try:
-            k = int(name[len("bursts"):])
-        except ValueError:
-            raise ConfigError(f"scenario {name!r}: write burstsK with K an integer, e.g. "
-                              f"bursts10") from None
+    if kind == "bursts":
         count = burst_count_for(n, k, config.n_bursts, config.min_gap, config.min_gap)
         if count < 1:
             raise ConfigError(f"scenario {name!r}: {config.duration_s} s ({n} commands) is too "
@@ -97,15 +147,12 @@ def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
                               f"of margin and gap")
         return LinkConfig(mode="bursts", burst_len=k, n_bursts=count, min_gap=config.min_gap,
                           margin=config.min_gap, **common)
-    if name == "jammer":
+    if kind == "jammer":
         return LinkConfig(mode="wifi", stations=config.stations, p_if=config.p_if,
                           t_if_s=config.t_if_s, queue_size=config.queue_size, **common)
-    if name == "gilbert":
+    if kind == "gilbert":
         return LinkConfig(mode="gilbert", p_good_to_bad=0.02, p_bad_to_good=0.1, **common)
-    if name == "perfect":
-        return LinkConfig(mode="perfect", **common)
-    raise ConfigError(f"unknown scenario {name!r}; use burstsK (e.g. bursts10), jammer, "
-                      f"gilbert or perfect")
+    return LinkConfig(mode="perfect", **common)
 
 
 class _Wiring:
@@ -251,28 +298,33 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
 
 
 def _var_model(config: LiveConfig):
-    """VAR(lags) trained on the experienced operator (cached under the output folder)."""
+    """``(model, note)``: the model file (checked against the period), or VAR(lags) trained on
+    the synthetic experienced operator at the period (cached under the output folder)."""
+    from foreco.experiments.datasets import check_model_period
     from foreco.forecast.base import load_forecaster
 
     if config.model_file:
-        return load_forecaster(config.model_file)
-    from foreco.experiments.datasets import DatasetConfig, operator_dataset
+        model = load_forecaster(config.model_file)
+        return model, check_model_period(model, config.period_s,
+                                         f"model file {config.model_file!r}")
+    from foreco.experiments.datasets import DatasetConfig, operator_at_period
     from foreco.forecast.var import VAR
 
+    note = (f"FoReCo model: VAR({config.lags}) trained on the synthetic experienced operator at "
+            f"{config.period_s * 1e3:.4g} ms (--model-file for one trained on your operator)")
     path = Path(config.output_dir) / f"var{config.lags}-experienced-p{config.period_s:g}.npz"
     if path.is_file():
-        return load_forecaster(path)
-    model = VAR(lags=config.lags).fit(operator_dataset("experienced",
-                                                       DatasetConfig(period_s=config.period_s)))
+        return load_forecaster(path), note
+    train, made = operator_at_period("experienced", DatasetConfig(), config.period_s)
+    model = VAR(lags=config.lags).fit(train)
     model.save(path)
-    return model
+    return model, note + (f"; {made}" if made else "")
 
 
 def run_live(config: LiveConfig, log=print) -> dict:
     """Every scenario, without and with FoReCo; writes ``live.json``, ``live.md``, joint
     states and the figure into ``config.output_dir``; returns the report data."""
     from foreco.runtime.agent_config import AgentConfig, prepare_agent
-    from foreco.runtime.controller import load_commands
     from foreco.runtime.live_report import run_metrics, write_live_report
     from foreco.runtime.robot import save_joint_states
     from foreco.runtime.servo import ServoConfig
@@ -284,16 +336,22 @@ def run_live(config: LiveConfig, log=print) -> dict:
         from foreco.runtime.transport import TransportConfig, open_transport
 
         open_transport(TransportConfig(kind=config.transport, ros_node="foreco_live")).close()
+    config, replay = resolve_live(config)
     out_dir = Path(config.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    commands = load_commands(config.source, config.start, config.n_commands, config.period_s)
+    commands = replay.window(config.start, config.n_commands)
+    notes = [replay.note + f"; this run: commands {config.start}..{config.start + len(commands) - 1}"
+             f" ({len(commands)} at {config.period_s * 1e3:.4g} ms)"]
     servo = ServoConfig(n_joints=commands.shape[1], period_s=config.period_s,
                         initial_position=tuple(commands[0]))
     key = secrets.token_bytes(32) if config.authenticate and config.transport != "ros1" else None
     base = AgentConfig(joint_count=commands.shape[1], period_s=config.period_s)
     hold = prepare_agent(base)
     foreco = prepare_agent(dataclasses.replace(base, policy=config.policy))
-    foreco.forecaster = _var_model(config)
+    foreco.forecaster, model_note = _var_model(config)
+    notes += [model_note] if model_note else []
+    for note in notes:
+        log(f"live: {note}")
     for item in (hold, foreco):
         if key is not None:
             item.decoder = type(item.decoder)(commands.shape[1], key=key,
@@ -317,4 +375,4 @@ def run_live(config: LiveConfig, log=print) -> dict:
                               out_dir / f"joint_states-{name}-{variant}.npz")
             log(f"live: {name} / {variant}: rmse robot {metrics['rmse_robot_mm']:.2f} mm, "
                 f"commands {metrics['rmse_commands_mm']:.2f} mm")
-    return write_live_report(config, commands, servo, runs, out_dir, log=log)
+    return write_live_report(config, commands, servo, runs, out_dir, log=log, notes=notes)

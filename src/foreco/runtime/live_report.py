@@ -149,8 +149,11 @@ def _authenticated(config) -> bool:
     return bool(config.authenticate) and config.transport != "ros1"
 
 
-def write_live_report(config, commands, servo, runs, out_dir: Path, log=print) -> dict:
-    """Write ``live.json`` and ``live.md`` (and ``live.png``) atomically; return the data."""
+def write_live_report(config, commands, servo, runs, out_dir: Path, log=print,
+                      notes=()) -> dict:
+    """Write ``live.json`` and ``live.md`` (and ``live.png``) atomically; return the data.
+
+    ``notes`` (what was replayed, at which period, which model) go into both."""
     import dataclasses
 
     from foreco import __version__
@@ -162,7 +165,8 @@ def write_live_report(config, commands, servo, runs, out_dir: Path, log=print) -
     data = {"foreco_version": __version__, "config": dataclasses.asdict(config),
             "seed": config.seed, "servo": dataclasses.asdict(servo), "n_commands": len(commands),
             "ideal": "controller commands through the same servo model over a perfect link",
-            "runs": runs, "figure": None if note else "live.png", "figure_note": note}
+            "runs": runs, "figure": None if note else "live.png", "figure_note": note,
+            "notes": list(notes)}
     write_json_atomic(out_dir / "live.json", data)
     lines = [f"# foreco live ({config.duration_s:g} s per run)", "",
              f"foreco {__version__}, seed {config.seed}, operator `{config.source}` from command "
@@ -175,7 +179,7 @@ def write_live_report(config, commands, servo, runs, out_dir: Path, log=print) -
              "run through the same servo over a perfect link (end effector, mm); RMSE commands: "
              "executed against sent commands. Added: from each tick's due time (slot send time "
              "+ deadline) to the robot's receipt of the executed command.", ""] \
-        + _table(runs) + [""]
+        + [f"- {n}" for n in notes] + ([""] if notes else []) + _table(runs) + [""]
     lines.append(f"![trajectories](live.png)" if not note else f"_{note}_")
     lines += ["", "Full config, per-run telemetry and link counts: `live.json`; joint states: "
               "`joint_states-<scenario>-<variant>.npz`.", ""]
