@@ -133,39 +133,57 @@ def test_a_plain_policy_is_the_paper_rule(var):
 
 
 # -- limits ---------------------------------------------------------------------------------
-def assert_within_limits(executed, start, limits, period, tol=1e-9):
+def assert_within_limits(executed, start, limits, period, tol=1e-9, from_slot=0):
+    """Every slot from ``from_slot`` on respects the limits (the arm resting at ``start``
+    before slot 0)."""
     lower, upper, vmax, amax = limits.arrays()
     path = np.vstack([start, start, executed])
-    assert np.all(path >= lower - tol) and np.all(path <= upper + tol)
-    velocity = np.abs(np.diff(path, axis=0))
+    assert np.all(path[2 + from_slot:] >= lower - tol) and np.all(path[2 + from_slot:] <= upper + tol)
+    velocity = np.abs(np.diff(path, axis=0))[1 + from_slot:]
     assert np.all(velocity <= vmax * period + tol), velocity.max()
-    acceleration = np.abs(np.diff(path, 2, axis=0))
+    acceleration = np.abs(np.diff(path, 2, axis=0))[from_slot:]
     assert np.all(acceleration <= amax * period ** 2 + tol), acceleration.max()
 
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([0.5, 1.5, 4.0]))
 def test_limits_are_never_violated_under_random_bursts(seed, scale):
-    """Even a diverging VAR (scaled-up motion, long bursts) never leaves the limits."""
+    """With limits that cover the operator's own motion (from the data, the arm resting at the
+    first command before it), nothing the policy executes leaves them, even when a diverging VAR
+    (scaled-up motion, long bursts) proposes wild forecasts."""
     rng = np.random.default_rng(seed)
     q = smooth_stream(600, seed=seed % 5) * scale
     model = VAR(lags=5).fit(smooth_stream(2000, seed=seed % 3 + 10) * scale)
     delays = bursty_delays(rng, len(q), PERIOD)
-    start = np.clip(q[0], *LIMITS.arrays()[:2])  # the arm rests inside its limits
-    for policy in (RecoveryPolicy(limits=LIMITS),
-                   RecoveryPolicy(limits=LIMITS, rejoin=Rejoin(), fade=Fade())):
-        result = simulate_detailed(q, delays, model, PERIOD, start, policy=policy,
+    limits = JointLimits.for_data("niryo_one", np.vstack([q[:1], q[:1], q]), period_s=PERIOD)
+    for policy in (RecoveryPolicy(limits=limits),
+                   RecoveryPolicy(limits=limits, rejoin=Rejoin(), fade=Fade())):
+        result = simulate_detailed(q, delays, model, PERIOD, q[0], policy=policy,
                                    period_s=PERIOD)
-        assert_within_limits(result.executed, start, LIMITS, PERIOD)
+        assert_within_limits(result.executed, q[0], limits, PERIOD)
+        assert result.counters.beyond_limits == 0
 
 
-def test_an_initial_pose_outside_the_limits_is_refused(var):
-    q = smooth_stream(50)
-    outside = q[0].copy()
-    outside[1] = 2.0
-    with pytest.raises(ConfigError, match="outside the joint position limits"):
-        simulate_detailed(q, np.zeros(50), var, PERIOD, outside,
-                          policy=RecoveryPolicy(limits=LIMITS), period_s=PERIOD)
+def test_an_initial_pose_outside_the_limits_is_accepted_and_forecasts_go_no_further_out(var):
+    """The arm is where it is: a stream that starts outside the position limits runs; its own
+    commands pass as sent (reported), and what the policy injects never goes further out (it is
+    not pulled back either: that would be motion nobody commanded)."""
+    q = smooth_stream(120) * 0.05
+    q[:, 1] += 0.8                       # joint_2 starts above its upper limit 0.628319
+    q[60:, 1] = np.linspace(q[59, 1], 0.3, 60)
+    delays = np.zeros(len(q))
+    delays[40:100] = np.inf
+    upper = LIMITS.upper[1]
+    assert np.all(q[:40, 1] > upper)
+    result = simulate_detailed(q, delays, var, PERIOD, policy=RecoveryPolicy(limits=LIMITS),
+                               period_s=PERIOD)
+    np.testing.assert_array_equal(result.executed[:40], q[:40])
+    assert result.counters.beyond_limits == 40
+    injected = result.executed[40:100, 1]
+    assert np.all(np.diff(np.concatenate([[q[39, 1]], injected])) <= 0.0)  # never further out
+    assert injected[0] > upper
+    velocity = np.abs(np.diff(result.executed[39:100], axis=0))
+    assert np.all(velocity <= LIMITS.velocity[1] * PERIOD + 1e-12)
 
 
 def test_limit_clamp_passes_feasible_commands_and_brakes_before_the_position_limit():
@@ -256,7 +274,8 @@ def test_rejoin_reaches_resumed_commands_within_limits_in_bounded_time():
     end = rejoining[-1] + 1
     assert end - 260 < 75   # 0.44 rad at half the 1 rad/s limit: about 0.9 s plus the ramps
     np.testing.assert_array_equal(result.executed[end:], q[end:])
-    assert_within_limits(result.executed, q[0], LIMITS, PERIOD)
+    # from slot 2 on: the stream's start from rest (slot 1) is the operator's own acceleration
+    assert_within_limits(result.executed, q[0], LIMITS, PERIOD, from_slot=2)
     plain = simulate_detailed(q, delays, hold, PERIOD)
     jump = np.abs(np.diff(plain.executed, 2, axis=0)).max() / PERIOD ** 2
     smooth = np.abs(np.diff(result.executed, 2, axis=0)).max() / PERIOD ** 2

@@ -51,9 +51,11 @@ def test_load_custom_two_link_urdf(two_link_path: Path):
     assert robot.forward_kinematics(np.zeros((5, 2))).shape == (5, 3)
 
 
-def test_default_tip_link_missing_from_custom_urdf_says_what_to_pass(two_link_path: Path):
+def test_a_file_without_tool_link_ends_at_its_only_leaf(two_link_path: Path):
+    # "auto": tool_link if the file has one (the Niryo One's), else the only leaf
+    assert load_robot(two_link_path).chain.tip_link == "tool"
     with pytest.raises(ConfigError, match=r"'tip_link' 'tool_link' is not a link .*leaf links: \['tool'\]"):
-        load_robot(two_link_path)
+        load_robot(two_link_path, tip_link="tool_link")
 
 
 def test_robot_wraps_a_parsed_chain(two_link_path: Path):

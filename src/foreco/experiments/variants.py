@@ -4,6 +4,11 @@ The experiments compare variants by label, ``"<model>[+switch...]"`` (see
 :func:`foreco.recovery.policy.parse_variant`): ``"var"`` is the paper's FoReCo, ``"hold"`` the
 stock robot, ``"var+fade+limits+rejoin"`` VAR with three switches on. A plain forecaster is
 the variant with every switch off.
+
+The ``limits`` and ``rejoin`` switches enforce one :class:`~foreco.recovery.policy.JointLimits`
+per set of variants: the robot's (any URDF, see :func:`foreco.robot.load_robot`), from the
+operator's recording when one is given (:func:`variant_limits`); experiments count limit
+violations against the same limits.
 """
 
 from __future__ import annotations
@@ -13,9 +18,10 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster
 from foreco.recovery.core import SimulationResult, simulate_detailed
-from foreco.recovery.policy import RecoveryPolicy, parse_variant
+from foreco.recovery.policy import JointLimits, RecoveryPolicy, parse_variant
 
 
 @dataclass(frozen=True)
@@ -37,11 +43,69 @@ def as_variant(item: Forecaster | Variant) -> Variant:
     return item if isinstance(item, Variant) else Variant(item)
 
 
+def variant_limits(robot: Any = "niryo_one", *, limits: JointLimits | None = None,
+                   data: Any = None, margin: float = 1.25) -> JointLimits:
+    """The joint limits a set of variants enforces, and that violations are counted against.
+
+    Parameters
+    ----------
+    robot : str, os.PathLike or Robot
+        A bundled model name, a URDF path or a loaded :class:`foreco.robot.Robot`.
+    limits : JointLimits, optional
+        Use these.
+    data : Trajectory or sequence of Trajectory, optional
+        Otherwise, the operator's recording in the robot's joints (apply its joint map
+        first: ``robot.map_recording(segments)``): :meth:`JointLimits.for_data` with
+        ``margin``, never below what the operator did.
+    margin : float
+        See :meth:`JointLimits.for_data`.
+
+    Returns
+    -------
+    JointLimits
+        ``limits``; else the data's; else the robot's URDF limits with 5 rad/s^2
+        (:meth:`JointLimits.from_robot`).
+    """
+    if limits is not None:
+        if not isinstance(limits, JointLimits):
+            raise ConfigError(f"'limits' must be a JointLimits, got {limits!r}")
+        return limits
+    if data is not None:
+        return JointLimits.for_data(robot, data, margin)
+    return JointLimits.from_robot(robot)
+
+
 def build_variants(labels: tuple[str, ...], fit_model: Callable[[str], Forecaster],
                    robot: Any = "niryo_one",
-                   options: Mapping[str, Any] | None = None) -> dict[str, Variant]:
-    """Variants for ``labels``; each distinct model is fitted once by ``fit_model(name)``."""
-    parsed = {label: parse_variant(label, robot, options) for label in labels}
+                   options: Mapping[str, Any] | None = None, *,
+                   limits: JointLimits | None = None, data: Any = None,
+                   margin: float = 1.25) -> dict[str, Variant]:
+    """Variants for ``labels``; each distinct model is fitted once by ``fit_model(name)``.
+
+    Parameters
+    ----------
+    labels : tuple of str
+        ``"<model>[+switch...]"`` (see :func:`foreco.recovery.policy.parse_variant`).
+    fit_model : callable
+        ``fit_model(name) -> fitted Forecaster``.
+    robot : str, os.PathLike or Robot
+        Whose limits the ``limits`` and ``rejoin`` switches enforce: a bundled model name, a
+        URDF path or a :class:`foreco.robot.Robot`.
+    options : mapping, optional
+        Per-switch options (``{"fade": {"after": 5}, "limits": {"acceleration": 8.0}}``);
+        ``options["limits"]`` may also be a :class:`JointLimits`.
+    limits, data, margin
+        The base limits, as :func:`variant_limits` resolves them (explicit limits, else
+        limits from the recording ``data``). Without either, the switches use the robot's URDF
+        limits with 5 rad/s^2, as before.
+
+    Returns
+    -------
+    dict of str to Variant
+    """
+    base = None if limits is None and data is None else \
+        variant_limits(robot, limits=limits, data=data, margin=margin)
+    parsed = {label: parse_variant(label, robot, options, base) for label in labels}
     fitted = {model: fit_model(model) for model in dict.fromkeys(m for m, _ in parsed.values())}
     return {label: Variant(fitted[model], policy) for label, (model, policy) in parsed.items()}
 

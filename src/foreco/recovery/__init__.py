@@ -7,6 +7,7 @@ from foreco.recovery.core import (
     simulate,
     simulate_detailed,
 )
+from foreco.recovery.envelope import Envelope, operator_envelope
 from foreco.recovery.policy import (
     Fade,
     JointLimits,
@@ -18,6 +19,7 @@ from foreco.recovery.policy import (
 )
 from foreco.recovery.stream import RecoveryCounters, RecoveryStream, Status
 
-__all__ = ["Fade", "JointLimits", "Piggyback", "RecoveryCore", "RecoveryCounters",
+__all__ = ["Envelope", "Fade", "JointLimits", "Piggyback", "RecoveryCore", "RecoveryCounters",
            "RecoveryPolicy", "RecoveryStream", "Rejoin", "SimulationResult", "Status",
-           "arrival_slots", "parse_variant", "policy_from_mapping", "simulate", "simulate_detailed"]
+           "arrival_slots", "operator_envelope", "parse_variant", "policy_from_mapping",
+           "simulate", "simulate_detailed"]

@@ -78,10 +78,16 @@ class SimulationResult:
         Commands the robot executed.
     status : ndarray of shape (T,), dtype int8
         :class:`Status` per slot.
+    counters : RecoveryCounters or None
+        With an active policy (or an online forecaster): the stream's telemetry, e.g.
+        ``beyond_limits`` (on-time commands executed as sent that the limits would have
+        changed) and ``limited``; the packet counters (``late``, ``duplicate``, ...) stay 0,
+        the batch form sees no packets. None for the plain rule.
     """
 
     executed: np.ndarray
     status: np.ndarray
+    counters: RecoveryCounters | None = None
 
     def count(self, status: Status) -> int:
         """Number of slots with ``status``."""
@@ -283,7 +289,7 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
     """The batch form of the policy rule: a :class:`RecoveryStream` fed slot by slot, in the
     order the step-wise core sees events (late arrivals due by a slot, then the slot, then the
     slot's own piggybacked forecast); stretches of on-time commands that need no policy action
-    are copied in one block."""
+    (the stream is settled and no late command lands) are copied in one block."""
     n, d = commands.shape
     stream = RecoveryStream(forecaster, start, period, policy)
     if policy.piggyback is not None:
@@ -296,8 +302,9 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
     late_slots = arrivals[late]
     blocked = missed.copy()
     blocked[late_slots[late_slots < n]] = True  # slots where a late command lands
-    if policy.limits is not None:
-        blocked |= ~_within_limits(commands, start, policy, period)
+    # on-time commands after on-time commands pass as sent; count those the limits would change
+    beyond = (np.zeros(n, dtype=bool) if policy.limits is None
+              else ~_within_limits(commands, start, policy, period))
     executed = np.empty_like(commands)
     status = np.empty(n, dtype=np.int8)
     next_stop = _next_true(blocked)
@@ -310,7 +317,7 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
             cursor += 1
         if not blocked[i] and stream.settled:
             end = next_stop[i]
-            stream.pass_through(commands[i:end])
+            stream.pass_through(commands[i:end], int(np.count_nonzero(beyond[i:end])))
             executed[i:end] = commands[i:end]
             status[i:end] = Status.ON_TIME
             stream.offer_piggyback(end - 1)
@@ -322,7 +329,7 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
         if not missed[i]:
             stream.offer_piggyback(i)
         i += 1
-    return SimulationResult(executed, status)
+    return SimulationResult(executed, status, stream.counters)
 
 
 def _next_true(flags: np.ndarray) -> np.ndarray:
@@ -335,11 +342,11 @@ def _next_true(flags: np.ndarray) -> np.ndarray:
 def _within_limits(commands: np.ndarray, start: np.ndarray, policy: RecoveryPolicy,
                    period: float) -> np.ndarray:
     """Per slot: would the limits leave this command unchanged after the two commands before
-    it (the state of a stream that executed them verbatim)? Same arithmetic as the stream."""
+    it (the state of a stream that executed them verbatim)? Same arithmetic as the stream;
+    a block copied while settled counts the others as ``beyond_limits``."""
     clamp = LimitClamp(policy.limits, period)
     padded = np.vstack([start, start, commands])
-    allowed = clamp(commands, padded[1:-1], padded[:-2])
-    return np.all(allowed == commands, axis=1)
+    return clamp.allows(commands, padded[1:-1], padded[:-2])
 
 
 

@@ -12,13 +12,19 @@ Fade
     is executed: ``x_i = x_{i-1} + factor**m * (p_i - p_{i-1})`` on the m-th faded slot, with
     ``p`` the raw forecasts (which the forecaster keeps reading). The executed velocity is the
     forecast's, decayed geometrically, so the arm comes to a smooth stop instead of drifting.
-    A guard drops a runaway forecast chain for the executed velocity (see :class:`Fade`). Past ``hold_after`` misses the slot holds (status HOLD); past
+    A guard drops a runaway forecast chain for the executed velocity (see :class:`Fade`). Past
+    ``hold_after`` misses the slot holds (status HOLD); past
     ``stop_after`` misses it holds with status STOPPED, which a driver can act on (brake, alarm).
 Limits
-    Every executed command respects joint position, velocity and acceleration limits, measured as
-    finite differences at the command period: ``|x_i - x_{i-1}| <= v_max * Omega`` and
-    ``|x_i - 2 x_{i-1} + x_{i-2}| <= a_max * Omega**2``. The velocity bound also keeps the braking
-    distance inside the position limits, so the set of allowed commands is never empty.
+    What the policy executes in place of, or on the way back to, the real commands respects
+    joint position, velocity and acceleration limits, measured as finite differences at the
+    command period: ``|x_i - x_{i-1}| <= v_max * Omega`` and ``|x_i - 2 x_{i-1} + x_{i-2}| <=
+    a_max * Omega**2``. The velocity bound also keeps the braking distance inside the position
+    limits, so the set of allowed commands is never empty. An on-time command that follows two
+    slots that executed their own real commands is the operator's own motion: it is executed as
+    sent, and counted (``beyond_limits``) if the limits would have changed it, so on a perfect
+    link every policy executes exactly the commands that were sent (see
+    :mod:`foreco.recovery.limits`).
 Resync
     A command that arrives after its deadline replaces the executed forecast in the history the
     forecaster reads, so the next forecasts start from the truth (the paper's future work).
@@ -33,33 +39,20 @@ Piggyback
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
 import numpy as np
 
 from foreco.errors import ConfigError
+from foreco.recovery.limits import JointLimits, LimitClamp, _positive_floats, _positive_int
+
+__all__ = ["Fade", "JointLimits", "LimitClamp", "Piggyback", "RecoveryPolicy", "Rejoin",
+           "RejoinPlanner", "parse_variant", "policy_from_mapping", "sender_forecasts"]
 
 _SWITCHES = ("fade", "limits", "resync", "rejoin", "piggyback")
-
-
-def _positive_int(section: str, name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ConfigError(f"'{section}.{name}' must be an int >= 1, got {value!r}")
-    return int(value)
-
-
-def _positive_floats(section: str, name: str, value: Any, size: int | None = None) -> tuple:
-    try:
-        array = np.atleast_1d(np.asarray(value, dtype=np.float64))
-    except (TypeError, ValueError):
-        raise ConfigError(f"'{section}.{name}' must be numbers > 0, got {value!r}") from None
-    if array.ndim != 1 or not np.all(np.isfinite(array)) or np.any(array <= 0):
-        raise ConfigError(f"'{section}.{name}' must be finite numbers > 0, got {value!r}")
-    if size is not None and array.size not in (1, size):
-        raise ConfigError(f"'{section}.{name}' must have 1 or {size} values, got {array.size}")
-    return tuple(float(v) for v in array)
 
 
 @dataclass(frozen=True)
@@ -103,59 +96,6 @@ class Fade:
         if not self.after <= self.hold_after <= self.stop_after:
             raise ConfigError("'fade' needs after <= hold_after <= stop_after, got "
                               f"{self.after}, {self.hold_after}, {self.stop_after}")
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Joint position, velocity and acceleration limits (rad, rad/s, rad/s^2).
-
-    Build it with :meth:`from_robot` to take positions and velocities from the URDF; URDFs carry
-    no acceleration limit, so that one comes from the config (default 5 rad/s^2, 2.5 times the
-    synthetic operators' peak of 2 rad/s^2, so a perfect link is never clamped).
-    """
-
-    lower: tuple[float, ...]
-    upper: tuple[float, ...]
-    velocity: tuple[float, ...]
-    acceleration: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        lower = np.asarray(self.lower, dtype=np.float64)
-        upper = np.asarray(self.upper, dtype=np.float64)
-        if lower.ndim != 1 or lower.shape != upper.shape or lower.size == 0:
-            raise ConfigError(f"'limits.lower' and 'limits.upper' must be equal-length lists, "
-                              f"got {self.lower!r} and {self.upper!r}")
-        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))) or np.any(lower >= upper):
-            raise ConfigError(f"'limits.lower' must be finite and below 'limits.upper', got "
-                              f"{self.lower!r} and {self.upper!r}")
-        d = lower.size
-        object.__setattr__(self, "lower", tuple(lower.tolist()))
-        object.__setattr__(self, "upper", tuple(upper.tolist()))
-        for name in ("velocity", "acceleration"):
-            values = _positive_floats("limits", name, getattr(self, name), d)
-            object.__setattr__(self, name, values * d if len(values) == 1 else values)
-
-    @property
-    def n_joints(self) -> int:
-        """Number of joints d."""
-        return len(self.lower)
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(lower, upper, velocity, acceleration)`` as float64 arrays of shape (d,)."""
-        return tuple(np.array(v, dtype=np.float64) for v in
-                     (self.lower, self.upper, self.velocity, self.acceleration))
-
-    @classmethod
-    def from_robot(cls, robot: Any = "niryo_one", acceleration: Any = 5.0,
-                   velocity: Any = None) -> "JointLimits":
-        """Limits of a robot model (name, URDF path or :class:`foreco.robot.Robot`)."""
-        if not hasattr(robot, "velocity_limits"):
-            from foreco.robot import load_robot
-
-            robot = load_robot(robot)
-        speed = robot.velocity_limits if velocity is None else velocity
-        return cls(tuple(robot.lower), tuple(robot.upper), tuple(np.broadcast_to(speed, robot.n_joints)),
-                   acceleration)
 
 
 @dataclass(frozen=True)
@@ -248,12 +188,17 @@ class RecoveryPolicy:
                 for name, value in ((n, getattr(self, n)) for n in _SWITCHES)}
 
 
-def policy_from_mapping(mapping: Mapping[str, Any] | None, robot: Any = "niryo_one") -> RecoveryPolicy:
+def policy_from_mapping(mapping: Mapping[str, Any] | None, robot: Any = "niryo_one",
+                        limits: JointLimits | None = None) -> RecoveryPolicy:
     """Build a policy from config data such as ``{"fade": {"after": 10}, "limits": {}}``.
 
     A switch is on when its key is present (``true`` or a table of options) and off when absent
-    or ``false``. ``limits`` options: ``acceleration`` (rad/s^2), ``velocity`` (rad/s, default
-    from the URDF) and ``robot`` (name or URDF path, default ``robot``).
+    or ``false``. ``limits`` may also be a :class:`JointLimits`. ``limits`` options:
+    ``acceleration`` (rad/s^2), ``velocity`` (rad/s, default from the URDF), ``robot`` (name,
+    URDF path or Robot, default ``robot``), or the explicit ``lower`` and ``upper`` (with
+    ``velocity`` and ``acceleration``: :meth:`JointLimits.to_mapping`). Without explicit
+    values the base is ``limits`` when given (e.g. :meth:`JointLimits.for_data`), else
+    :meth:`JointLimits.from_robot`; ``acceleration``/``velocity`` replace the base's.
     """
     if mapping is None:
         return RecoveryPolicy()
@@ -267,18 +212,37 @@ def policy_from_mapping(mapping: Mapping[str, Any] | None, robot: Any = "niryo_o
         options = _options(name, mapping.get(name, False))
         if options is not None:
             parts[name] = _build(name, kind, options)
-    limit_options = _options("limits", mapping.get("limits", False))
-    if limit_options is not None:
-        limit_options = dict(limit_options)
-        source = limit_options.pop("robot", robot)
-        unknown = sorted(set(limit_options) - {"acceleration", "velocity"})
-        if unknown:
-            raise ConfigError(f"unknown 'policy.limits' options {unknown}")
-        parts["limits"] = JointLimits.from_robot(source, **limit_options)
+    if limits is not None and not isinstance(limits, JointLimits):
+        raise ConfigError(f"'limits' must be a JointLimits or None, got {limits!r}")
+    value = mapping.get("limits", False)
+    if isinstance(value, JointLimits):
+        parts["limits"] = value
+    elif (limit_options := _options("limits", value)) is not None:
+        parts["limits"] = _limits_from_options(dict(limit_options), robot, limits)
     resync = mapping.get("resync", False)
     if not isinstance(resync, bool):
         raise ConfigError(f"'policy.resync' must be true or false, got {resync!r}")
     return RecoveryPolicy(resync=resync, **parts)
+
+
+def _limits_from_options(options: dict[str, Any], robot: Any,
+                         base: JointLimits | None) -> JointLimits:
+    unknown = sorted(set(options) - {"acceleration", "velocity", "robot", "lower", "upper"})
+    if unknown:
+        raise ConfigError(f"unknown 'policy.limits' options {unknown}")
+    if "lower" in options or "upper" in options:
+        missing = sorted({"lower", "upper", "velocity", "acceleration"} - set(options))
+        if missing or "robot" in options:
+            raise ConfigError("'policy.limits' with explicit 'lower'/'upper' needs 'velocity' and "
+                              f"'acceleration' and no 'robot' (missing {missing})")
+        return JointLimits(**options)
+    source = options.pop("robot", None)
+    if base is None or source is not None:
+        return JointLimits.from_robot(robot if source is None else source, **options)
+    if not options:
+        return base
+    return dataclasses.replace(base, **{k: _positive_floats("limits", k, v, base.n_joints)
+                                        for k, v in options.items()})
 
 
 def _options(name: str, value: Any) -> Mapping[str, Any] | None:
@@ -302,45 +266,6 @@ def _build(name: str, kind: type, options: Mapping[str, Any]) -> Any:
 # ---------------------------------------------------------------------------------------------
 # the per-slot rules (numpy on one (d,) command; shared by every form)
 # ---------------------------------------------------------------------------------------------
-@dataclass
-class LimitClamp:
-    """Project a proposed command onto the set the limits allow, given the last two executed."""
-
-    limits: JointLimits
-    period_s: float
-    _arrays: tuple[np.ndarray, ...] = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        lower, upper, velocity, acceleration = self.limits.arrays()
-        step = acceleration * self.period_s
-        self._arrays = (lower, upper, velocity, acceleration, step, step * step)
-
-    def __call__(self, proposal: np.ndarray, last: np.ndarray, before: np.ndarray) -> np.ndarray:
-        """The allowed command nearest to ``proposal`` (per joint).
-
-        The velocity window is the intersection of the speed limit, the acceleration limit
-        around the last velocity, and the speed from which the joint can still brake (at the
-        acceleration limit) before its position limit: ``x + v T + v^2 / (2 a) <= upper``. If
-        the previous state satisfied that bound the window is never empty (decelerating by
-        ``a T`` keeps it); rounding is absorbed by preferring the brake and speed bounds.
-        """
-        lower, upper, vmax, amax, a_step, a_step2 = self._arrays
-        period = self.period_s
-        v_last = (last - before) / period
-        room_up = np.maximum(upper - last, 0.0)
-        room_down = np.maximum(last - lower, 0.0)
-        brake_up = -a_step + np.sqrt(a_step2 + 2.0 * amax * room_up)
-        brake_down = a_step - np.sqrt(a_step2 + 2.0 * amax * room_down)
-        v_high = np.minimum(np.minimum(vmax, brake_up), v_last + a_step)
-        v_low = np.maximum(np.maximum(-vmax, brake_down), v_last - a_step)
-        v_low = np.minimum(v_low, v_high)  # empty window (rounding): the hard bounds win
-        velocity = (proposal - last) / period
-        inside = (velocity >= v_low) & (velocity <= v_high)
-        # an allowed proposal passes bit for bit (last + v * T would round it)
-        moved = np.where(inside, proposal, last + np.clip(velocity, v_low, v_high) * period)
-        return np.clip(moved, lower, upper)
-
-
 class RejoinPlanner:
     """A jerk-limited transition back to the real commands, one period at a time (ruckig,
     imported lazily).
@@ -450,12 +375,15 @@ def sender_forecasts(forecaster: Any, commands: np.ndarray, seq: int, steps: int
 
 
 def parse_variant(label: str, robot: Any = "niryo_one",
-                  options: Mapping[str, Any] | None = None) -> tuple[str, RecoveryPolicy]:
+                  options: Mapping[str, Any] | None = None,
+                  limits: JointLimits | None = None) -> tuple[str, RecoveryPolicy]:
     """Split a variant label ``"<model>[+switch...]"`` into a forecaster name and a policy.
 
     ``"var"`` is VAR with the paper's rule, ``"var+fade+limits+rejoin"`` turns three switches on
     with their options from ``options`` (a mapping like :func:`policy_from_mapping`'s; default
-    options otherwise). ``rejoin`` brings ``limits`` with it, which it needs.
+    options otherwise). ``rejoin`` brings ``limits`` with it, which it needs. ``limits`` (e.g.
+    :meth:`JointLimits.for_data`) is the base of the ``limits`` switch instead of the robot's
+    URDF limits (see :func:`policy_from_mapping`).
     """
     if not isinstance(label, str) or not label.strip("+"):
         raise ConfigError(f"a policy variant must be '<model>[+switch...]', got {label!r}")
@@ -469,4 +397,4 @@ def parse_variant(label: str, robot: Any = "niryo_one",
     mapping = {name: options.get(name, True) for name in _SWITCHES if name in wanted}
     if "resync" in mapping:
         mapping["resync"] = True
-    return model, policy_from_mapping(mapping, robot)
+    return model, policy_from_mapping(mapping, robot, limits)

@@ -6,6 +6,14 @@ RecoveryCore` (packets, clocks) and the batch form (:func:`~foreco.recovery.core
 simulate_detailed` with a policy) both drive one, so they execute the same commands by
 construction.
 
+On-time commands: an on-time command that follows two slots which executed their own real
+commands verbatim is the operator's own motion and is executed as sent, whatever the switches
+(limits, fade and rejoin act on injected forecasts and on the way back to the real commands
+only); if the limits would have changed it, :attr:`RecoveryCounters.beyond_limits` counts it.
+So on a perfect link every policy executes exactly the commands that were sent. Before the
+first slot the arm rests at ``initial``, which counts as two such slots (the operator's stream
+starts where the arm is).
+
 Two histories are kept. The *executed* commands (the last three) are what the arm did; limits
 and rejoin act on them. The *history* the forecaster reads (the last R slots) holds the real
 command of every on-time slot (even if limits or rejoin shaped what was executed), the raw
@@ -23,7 +31,6 @@ from typing import Callable
 
 import numpy as np
 
-from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster
 from foreco.forecast.simple import Hold
 from foreco.recovery.compiled import lag_sum_step, linear_form
@@ -54,6 +61,8 @@ class RecoveryCounters:
     out_of_window: int = 0  #: commands refused: more than ``max_ahead`` slots ahead
     malformed: int = 0      #: commands refused: wrong shape or non-finite values
     limited: int = 0        #: slots whose command the limits changed
+    beyond_limits: int = 0  #: on-time commands executed as sent although the limits would have
+    #: changed them (the operator's own motion, after on-time commands: reported, not clamped)
     resynced: int = 0       #: late commands written into the forecaster's history
     piggybacked: int = 0    #: missed slots that executed the sender's piggybacked forecast
     guarded: int = 0        #: missed slots where fade's guard replaced a runaway forecast
@@ -95,13 +104,9 @@ class RecoveryStream:
         self._clamp = None if policy.limits is None else LimitClamp(policy.limits, period_s)
         self._planner = (None if policy.rejoin is None
                          else RejoinPlanner(policy.rejoin, policy.limits, period_s))
+        # a pose outside the position limits is accepted: the arm is where it is (the operator's
+        # stream starts there); what the policy injects from there goes no further out
         start = np.array(initial, dtype=np.float64)
-        if policy.limits is not None:
-            lower, upper, _, _ = policy.limits.arrays()
-            if np.any(start < lower) or np.any(start > upper):
-                raise ConfigError(f"'initial' pose {start.tolist()} is outside the joint "
-                                  f"position limits {list(policy.limits.lower)} .. "
-                                  f"{list(policy.limits.upper)}")
         # doubled ring of the last 2R history entries: any R consecutive ones are one contiguous
         # slice; 2R so that resync can re-forecast the window of a slot up to R slots back
         self._span = 2 * self._lags
@@ -109,7 +114,9 @@ class RecoveryStream:
         self._own = np.zeros(self._span, dtype=bool)  # entry is this stream's own forecast
         self._executed = np.tile(start, (3, 1))  # last, before, earlier
         self._count = 0
-        self._verbatim = 0  # consecutive latest slots that executed exactly their real command
+        # consecutive latest slots that executed exactly their real command; the rest pose
+        # before slot 0 counts as two (the operator's stream starts where the arm is)
+        self._verbatim = 2
         self._rejoining = False
         self._diverged = False  # fade's guard rejected this burst's forecast chain
         self._last_real: tuple[int, np.ndarray] | None = None
@@ -134,7 +141,8 @@ class RecoveryStream:
 
     @property
     def settled(self) -> bool:
-        """True when an on-time command that respects the limits would simply pass through."""
+        """True when an on-time command would simply pass through (the last two slots executed
+        their real commands, no rejoin is under way, the forecaster does not adapt)."""
         return (self._verbatim >= 2 and not self._rejoining and not self.forecaster.online
                 and self.counters.current_burst == 0)
 
@@ -184,14 +192,19 @@ class RecoveryStream:
     # -- one slot --------------------------------------------------------------------------
     def execute(self, command: np.ndarray | None) -> tuple[np.ndarray, Status]:
         """Execute the next slot: ``command`` is its real command if it arrived in time."""
+        own_motion = command is not None and self._verbatim >= 2
         if command is None:
             q, status, history = self._on_miss()
         else:
             q, status = self._on_time(command)
             history = command
+            own_motion = own_motion and q is command
         if self._clamp is not None:
             limited = self._clamp(q, self._executed[0], self._executed[1])
-            if not np.array_equal(limited, q):
+            if own_motion:  # the operator's own motion: executed as sent, reported
+                if not self._clamp.allows(q, self._executed[0], self._executed[1]):
+                    self.counters.beyond_limits += 1
+            elif not np.array_equal(limited, q):
                 self.counters.limited += 1
                 if self._planner is not None and np.max(np.abs(limited - q)) > 1e-9:
                     self._planner.stop()  # its state no longer matches the executed one
@@ -294,11 +307,12 @@ class RecoveryStream:
         self._count += 1
         self._count_status(status)
 
-    def pass_through(self, commands: np.ndarray) -> None:
+    def pass_through(self, commands: np.ndarray, beyond_limits: int = 0) -> None:
         """Record a block of on-time commands executed exactly as sent.
 
-        Only valid while :attr:`settled` and when every command respects the limits given the
-        two before it (the batch form checks both); it equals calling :meth:`execute` on each.
+        Only valid while :attr:`settled`; ``beyond_limits`` is how many of them the limits would
+        have changed given the two commands before each (the batch form counts them); it equals
+        calling :meth:`execute` on each.
         """
         n = len(commands)
         if n == 0:
@@ -315,6 +329,7 @@ class RecoveryStream:
         self._last_real = (self._count + n - 1, commands[-1].copy())
         self._count += n
         self.counters.on_time += n
+        self.counters.beyond_limits += int(beyond_limits)
         self.counters.current_burst = 0
 
     def _count_status(self, status: Status) -> None:

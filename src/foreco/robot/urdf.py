@@ -18,12 +18,27 @@ Conventions (those of the URDF specification):
 Every malformed file raises :class:`foreco.errors.DataError` naming the file and the
 element; a base or tip link that the caller asked for and the file lacks raises
 :class:`foreco.errors.ConfigError`.
+
+Defects foreco copes with (each one is a :class:`URDFWarning` naming the file and the element,
+and a line of :attr:`KinematicChain.notes`):
+
+* ``<limit velocity="0">`` reads as *no velocity limit given* (``inf``), not as a joint that
+  may not move: exporters write 0 for "unspecified". A negative velocity is still an error.
+* A ``<joint>`` or ``<link>`` name defined twice is ignored (the first definition is used)
+  when no definition of it lies on the base -> tip chain; on the chain it is an error
+  (which definition is meant cannot be told), and so is a repeat when the chain cannot be
+  chosen at all.
+
+Choosing the tip when none is given: the only leaf link below the base; or, when every leaf
+hangs directly off one link other than the base (a gripper's fingers), that link (a note
+says so). Anything else asks for ``tip_link``.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +52,7 @@ __all__ = [
     "JOINT_TYPES",
     "Joint",
     "KinematicChain",
+    "URDFWarning",
     "origin_transform",
     "parse_urdf",
     "parse_urdf_string",
@@ -48,6 +64,10 @@ PathLike = Union[str, "os.PathLike[str]"]
 #: Joint types foreco understands; ``floating`` and ``planar`` are rejected.
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 ACTIVE_TYPES = ("revolute", "continuous", "prismatic")
+
+
+class URDFWarning(UserWarning):
+    """A defect of a URDF file that foreco copes with (see the module documentation)."""
 
 
 def rpy_matrix(rpy) -> np.ndarray:
@@ -170,6 +190,9 @@ class KinematicChain:
         Joints in order from base to tip, fixed ones included.
     source : str
         Where the description came from (a path or ``"<string>"``), for messages.
+    notes : tuple of str
+        Defects of the file that the parser coped with, and choices it made (the tip link),
+        one sentence each; empty for a clean file with an explicit tip.
     """
 
     robot_name: str
@@ -177,9 +200,11 @@ class KinematicChain:
     tip_link: str
     joints: tuple[Joint, ...]
     source: str = "<string>"
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", tuple(self.joints))
+        object.__setattr__(self, "notes", tuple(str(n) for n in self.notes))
         link = self.base_link
         for joint in self.joints:
             if joint.parent != link:
@@ -260,7 +285,8 @@ def _link_ref(joint: ET.Element, tag: str, where: str) -> str:
     return link
 
 
-def _parse_joint(element: ET.Element, index: int, source: str) -> Joint:
+def _parse_joint(element: ET.Element, index: int, source: str,
+                 notes: list[str] | None = None) -> Joint:
     name = element.get("name")
     if not name:
         raise DataError(f"URDF {source}: <joint> #{index + 1} is missing attribute 'name'")
@@ -303,8 +329,13 @@ def _parse_joint(element: ET.Element, index: int, source: str) -> Joint:
     if jtype in ACTIVE_TYPES and limit_el is not None:
         velocity = _float(limit_el, "velocity", f"{where} <limit>", None)
         effort = _float(limit_el, "effort", f"{where} <limit>", math.inf)
-        if velocity <= 0:
+        if velocity < 0:
             raise DataError(f"{where} <limit> attribute 'velocity' must be > 0, got {velocity!r}")
+        if velocity == 0:  # exporters write 0 for "unspecified"; read literally it forbids motion
+            velocity = math.inf
+            if notes is not None:
+                notes.append(f"{where} <limit velocity=\"0\">: read as no velocity limit given "
+                             "(inf), not as a joint that may not move")
     return Joint(
         name=name, type=jtype, parent=parent, child=child,
         origin=origin_transform(xyz, rpy), axis=axis,
@@ -319,14 +350,17 @@ def _build_chain(root: ET.Element, source: str, base_link: str | None,
     robot_name = root.get("name")
     if not robot_name:
         raise DataError(f"URDF {source}: <robot> is missing attribute 'name'")
+    notes: list[str] = []
 
     links: list[str] = []
+    repeated_links: list[str] = []
     for index, link_el in enumerate(root.findall("link")):
         link_name = link_el.get("name")
         if not link_name:
             raise DataError(f"URDF {source}: <link> #{index + 1} is missing attribute 'name'")
         if link_name in links:
-            raise DataError(f"URDF {source}: <link name={link_name!r}> is defined twice")
+            repeated_links.append(link_name)
+            continue
         links.append(link_name)
     if not links:
         raise DataError(f"URDF {source}: <robot name={robot_name!r}> has no <link> elements")
@@ -334,22 +368,54 @@ def _build_chain(root: ET.Element, source: str, base_link: str | None,
 
     by_child: dict[str, Joint] = {}
     names: set[str] = set()
+    repeated_joints: list[str] = []
     for index, joint_el in enumerate(root.findall("joint")):
-        joint = _parse_joint(joint_el, index, source)
+        joint = _parse_joint(joint_el, index, source, notes)
         where = f"URDF {source}: <joint name={joint.name!r}>"
-        if joint.name in names:
-            raise DataError(f"{where} is defined twice")
+        if joint.name in names and joint.name not in repeated_joints:
+            repeated_joints.append(joint.name)
         names.add(joint.name)
         for role, link in (("parent", joint.parent), ("child", joint.child)):
             if link not in known:
                 raise DataError(f"{where} <{role}> names link {link!r}, which has no <link> element")
         if joint.child in by_child:
+            if by_child[joint.child].name == joint.name:
+                continue  # the same joint defined again: the first definition is used
             raise DataError(
                 f"{where} gives link {joint.child!r} a second parent "
                 f"(joint {by_child[joint.child].name!r} already does)"
             )
         by_child[joint.child] = joint
 
+    repeats = [f"<joint name={n!r}>" for n in repeated_joints] + \
+              [f"<link name={n!r}>" for n in repeated_links]
+    try:
+        base_link, tip_link, chain = _choose_chain(links, by_child, source, base_link, tip_link,
+                                                   notes)
+    except (ConfigError, DataError) as exc:
+        if repeats:  # the repeat may be why no chain can be chosen: report the defect first
+            raise DataError(f"URDF {source}: {repeats[0]} is defined twice, and no chain can be "
+                            f"chosen around it ({exc})") from None
+        raise
+    on_chain = {f"<joint name={j.name!r}>" for j in chain}
+    on_chain |= {f"<link name={link!r}>" for link in [base_link, *(j.child for j in chain)]}
+    for element in repeats:
+        if element in on_chain:
+            raise DataError(f"URDF {source}: {element} is defined twice and lies on the chain "
+                            f"{base_link!r} -> {tip_link!r}: which definition is meant cannot be "
+                            "told; fix the file")
+        notes.append(f"URDF {source}: {element} is defined twice (a defect of the file); it is "
+                     f"not on the chain {base_link!r} -> {tip_link!r}, so the first definition "
+                     "is used and the repeat ignored")
+    return KinematicChain(robot_name=robot_name, base_link=base_link, tip_link=tip_link,
+                          joints=tuple(chain), source=source, notes=tuple(notes))
+
+
+def _choose_chain(links: list[str], by_child: dict[str, Joint], source: str,
+                  base_link: str | None, tip_link: str | None,
+                  notes: list[str]) -> tuple[str, str, list[Joint]]:
+    """Base link, tip link and the joints between them, base to tip."""
+    known = set(links)
     roots = [link for link in links if link not in by_child]
     if base_link is None:
         if len(roots) != 1:
@@ -363,12 +429,20 @@ def _build_chain(root: ET.Element, source: str, base_link: str | None,
     parents = {joint.parent for joint in by_child.values()}
     if tip_link is None:
         leaves = [link for link in links if link not in parents and _descends(link, base_link, by_child)]
-        if len(leaves) != 1:
+        hubs = {by_child[leaf].parent for leaf in leaves if leaf in by_child}
+        if len(leaves) == 1:
+            tip_link = leaves[0]
+        elif len(leaves) > 1 and len(hubs) == 1 and base_link not in hubs:
+            tip_link = hubs.pop()
+            notes.append(f"URDF {source}: no 'tip_link' given; every leaf below {base_link!r} "
+                         f"({leaves}) hangs directly off {tip_link!r} (a gripper's fingers), so "
+                         f"the chain ends at {tip_link!r}")
+        else:
+            hint = f"; the leaves hang off {sorted(hubs)}" if len(hubs) > 1 else ""
             raise ConfigError(
                 f"URDF {source} has {len(leaves)} leaf links below {base_link!r} ({leaves}); "
-                "pass 'tip_link' to choose one"
+                f"pass 'tip_link' to choose one{hint}"
             )
-        tip_link = leaves[0]
     elif tip_link not in known:
         leaves = [link for link in links if link not in parents]
         raise ConfigError(
@@ -389,8 +463,7 @@ def _build_chain(root: ET.Element, source: str, base_link: str | None,
         if len(chain) > len(by_child):
             raise DataError(f"URDF {source}: the joints form a cycle through link {link!r}")
         link = joint.parent
-    return KinematicChain(robot_name=robot_name, base_link=base_link, tip_link=tip_link,
-                          joints=tuple(reversed(chain)), source=source)
+    return base_link, tip_link, chain[::-1]
 
 
 def _descends(link: str, base_link: str, by_child: dict[str, Joint]) -> bool:
@@ -404,7 +477,7 @@ def _descends(link: str, base_link: str, by_child: dict[str, Joint]) -> bool:
 
 
 def parse_urdf_string(text: str, base_link: str | None = None, tip_link: str | None = None,
-                      source: str = "<string>") -> KinematicChain:
+                      source: str = "<string>", *, warn: bool = True) -> KinematicChain:
     """Parse URDF text into the chain from ``base_link`` to ``tip_link``.
 
     Parameters
@@ -417,6 +490,9 @@ def parse_urdf_string(text: str, base_link: str | None = None, tip_link: str | N
         Last link of the chain; defaults to the only leaf below ``base_link``.
     source : str
         Name used in error messages (a file path, a resource name).
+    warn : bool
+        Emit each of the chain's :attr:`~KinematicChain.notes` as a :class:`URDFWarning`
+        (they are kept on the chain either way).
 
     Returns
     -------
@@ -434,11 +510,15 @@ def parse_urdf_string(text: str, base_link: str | None = None, tip_link: str | N
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise DataError(f"URDF {source} is not well-formed XML: {exc}") from None
-    return _build_chain(root, source, base_link, tip_link)
+    chain = _build_chain(root, source, base_link, tip_link)
+    if warn:
+        for note in chain.notes:
+            warnings.warn(note, URDFWarning, stacklevel=2)
+    return chain
 
 
 def parse_urdf(path: PathLike, base_link: str | None = None,
-               tip_link: str | None = None) -> KinematicChain:
+               tip_link: str | None = None, *, warn: bool = True) -> KinematicChain:
     """Parse a URDF file into the chain from ``base_link`` to ``tip_link``.
 
     Parameters
@@ -448,7 +528,10 @@ def parse_urdf(path: PathLike, base_link: str | None = None,
     base_link : str, optional
         First link of the chain; defaults to the tree's root link.
     tip_link : str, optional
-        Last link of the chain; defaults to the only leaf below ``base_link``.
+        Last link of the chain; defaults to the only leaf below ``base_link`` (or the link all
+        leaves hang off, see the module documentation).
+    warn : bool
+        Emit the chain's notes as :class:`URDFWarning` (see :func:`parse_urdf_string`).
 
     Returns
     -------
@@ -475,4 +558,5 @@ def parse_urdf(path: PathLike, base_link: str | None = None,
         raise DataError(f"URDF file {str(file)!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise DataError(f"URDF file {str(file)!r} could not be read: {exc}") from None
-    return parse_urdf_string(text, base_link=base_link, tip_link=tip_link, source=str(file))
+    return parse_urdf_string(text, base_link=base_link, tip_link=tip_link, source=str(file),
+                             warn=warn)
