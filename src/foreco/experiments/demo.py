@@ -45,6 +45,9 @@ class DemoConfig:
                                  "var+fade", "var+limits", "var+fade+limits",
                                  "var+fade+limits+rejoin", "var+piggyback")
     robot: str = "niryo_one"
+    #: a user's recording (file or LeRobot folder) instead of the synthetic operators: split by
+    #: segment, the first ``accuracy.alpha`` share trains, the rest tests, at the data's period
+    recording: str | None = None
     output_dir: str = "results"
     figures: bool = True
     quick_sweep: bool = True  # the interference sweep's --quick preset, in run_dir/sweep
@@ -99,25 +102,25 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
 
     started = time.perf_counter()
     robot = load_robot(config.robot)
-    experienced, inexperienced = operator_datasets(config.data, show_progress)
-    train = experienced.split(config.accuracy.alpha)[0]
-    test = inexperienced.split(1.0 - config.accuracy.beta)[1]
+    run_dir = _new_run_dir(Path(config.output_dir))      # fails before any work
+    train, test, controlled_test, data_text = _demo_data(config, robot, show_progress)
     accuracy = run_accuracy(train, test, robot.forward_kinematics, config.accuracy, show_progress)
     best = accuracy.best_lags
+    limits = _demo_limits(config, robot, train, controlled_test)
     policies = build_variants(config.policies, lambda name: build_model(
-        name, best.get(name, best.get("var", 5))).fit(train), robot)
-    controlled = run_controlled(inexperienced, policies, robot.forward_kinematics,
-                                config.controlled, show_progress)
-    run_dir = _new_run_dir(Path(config.output_dir))
+        name, best.get(name, best.get("var", 5))).fit(train), robot,
+        {"limits": limits.to_mapping()} if limits is not None else None)
+    controlled = run_controlled(controlled_test, policies, robot.forward_kinematics,
+                                config.controlled, show_progress, limits=limits)
     meta = provenance(config)
     draw = config.figures and _can_plot(out)
-    figures = _figures(run_dir, config, accuracy, controlled, inexperienced, policies, robot,
+    figures = _figures(run_dir, config, accuracy, controlled, controlled_test, policies, robot,
                        meta) if draw else {}
     summary = summarise_controlled(controlled.rows)
     sweep_dir = _quick_sweep(run_dir, config, show_progress) if config.quick_sweep else None
     elapsed = time.perf_counter() - started
-    report = _report_text(config, meta, accuracy, summary, figures, elapsed,
-                          len(experienced), len(inexperienced))
+    report = _report_text(config, meta, accuracy, summary, figures, elapsed, data_text,
+                          list(getattr(controlled, "notes", ())))
     if sweep_dir is not None:
         report += (f"\n## Interference sweep (quick preset)\n\nA small 802.11 interference sweep "
                    f"(`foreco sweep --quick`): see [sweep/report.md](sweep/report.md). The full "
@@ -127,6 +130,39 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     print(_summary_text(summary, accuracy), file=out)
     print(f"report: {path}  ({elapsed:.1f} s)", file=out)
     return path
+
+
+def _demo_data(config: DemoConfig, robot, show_progress: bool):
+    """Training data, accuracy test data, controlled test data and the report's data line."""
+    a = config.accuracy
+    if config.recording is None:
+        experienced, inexperienced = operator_datasets(config.data, show_progress)
+        text = (f"Synthetic operators (built-in default data): experienced {len(experienced)} "
+                f"and inexperienced {len(inexperienced)} commands at "
+                f"{config.data.period_s * 1e3:.0f} ms, seed {config.data.seed}. Training: the "
+                f"first {a.alpha:.0%} of the experienced operator; accuracy test: the last "
+                f"{a.beta:.0%} of the inexperienced operator; controlled runs: the whole "
+                f"inexperienced operator.")
+        return (experienced.split(a.alpha)[0], inexperienced.split(1.0 - a.beta)[1],
+                inexperienced, text)
+    from foreco.data.recording import describe_recording, load_recording, split_segments
+
+    segments = robot.map_recording(load_recording(config.recording))
+    train, test = split_segments(segments, a.alpha)
+    text = (f"`{config.recording}`: {describe_recording(segments)}. Split by segment: "
+            f"training {describe_recording(train)}; test (accuracy and controlled runs) "
+            f"{describe_recording(test)}.")
+    return train, test, test, text
+
+
+def _demo_limits(config: DemoConfig, robot, train, test):
+    """Limits for a recording: the robot's, widened to what its operator did (never below);
+    None (the robot's defaults) for the synthetic operators."""
+    if config.recording is None:
+        return None
+    from foreco.recovery.policy import JointLimits
+
+    return JointLimits.for_data(robot, list(train) + list(test))
 
 
 def _quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool) -> Path | None:
@@ -141,6 +177,10 @@ def _quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool) -> Path
     spec = quick_spec()
     spec = dc.replace(spec, seed=config.data.seed, data_seed=config.data.seed,
                       cache_dir=config.data.cache_dir)
+    if config.recording is not None:       # train and test on the recording, split by segment
+        spec = dc.replace(spec, test_trajectory=config.recording,
+                          train_trajectory=config.recording, n_commands=None,
+                          robot=config.robot, alpha=config.accuracy.alpha)
     return run_sweep(spec, run_dir / "sweep", executor=LocalExecutor(n_workers=1),
                      show_progress=show_progress, report=config.figures)
 
@@ -167,7 +207,7 @@ def _new_run_dir(root: Path) -> Path:
 
 
 def _figures(run_dir: Path, config: DemoConfig, accuracy: AccuracyResult,
-             controlled: ControlledResult, inexperienced, policies, robot,
+             controlled: ControlledResult, controlled_test, policies, robot,
              meta: dict[str, Any]) -> dict[str, str]:
     from foreco.experiments import plots
 
@@ -175,11 +215,16 @@ def _figures(run_dir: Path, config: DemoConfig, accuracy: AccuracyResult,
     summary = summarise_controlled(controlled.rows)
     longest = max(config.controlled.burst_lengths)
     shown = {k: v for k, v in policies.items() if k in ("hold", "var")} or policies
+    plan = worst_run(controlled, longest)
+    shown_data = controlled_test[plan.segment] if isinstance(controlled_test, list) \
+        else controlled_test
     figures = {
-        "accuracy": plots.plot_accuracy(accuracy, run_dir / "accuracy.png", caption),
-        "controlled": plots.plot_controlled(summary, run_dir / "controlled.png", caption),
+        "accuracy": plots.plot_accuracy(accuracy, run_dir / "accuracy.png", caption,
+                                        period_s=controlled.period_s),
+        "controlled": plots.plot_controlled(summary, run_dir / "controlled.png", caption,
+                                            run_label="per run"),
         "burst": plots.plot_burst_trajectory(
-            inexperienced, worst_run(controlled, longest), shown, robot.forward_kinematics,
+            shown_data, plan, shown, robot.forward_kinematics,
             run_dir / f"burst_{longest}.png", caption=caption),
     }
     return {k: v.name for k, v in figures.items()}
@@ -213,7 +258,7 @@ def _policy_rows(summary: list[dict[str, Any]], burst_len: int) -> list[dict[str
 
 
 def _summary_text(summary: list[dict[str, Any]], accuracy: AccuracyResult) -> str:
-    lines = ["Controlled losses: mean end-effector RMSE per 30 s run [mm]",
+    lines = ["Controlled losses: mean end-effector RMSE per run [mm]",
              markdown_table(_ratio_rows(summary), digits=3),
              "Forecast accuracy at each model's best R (end effector, mm)",
              markdown_table(accuracy_table(accuracy), digits=4)]
@@ -222,7 +267,7 @@ def _summary_text(summary: list[dict[str, Any]], accuracy: AccuracyResult) -> st
 
 def _report_text(config: DemoConfig, meta: dict[str, Any], accuracy: AccuracyResult,
                  summary: list[dict[str, Any]], figures: dict[str, str], elapsed: float,
-                 n_exp: int, n_inexp: int) -> str:
+                 data_text: str, notes: list[str]) -> str:
     a, c = config.accuracy, config.controlled
     parts = [
         "# foreco demo report\n",
@@ -230,24 +275,27 @@ def _report_text(config: DemoConfig, meta: dict[str, Any], accuracy: AccuracyRes
         f"{meta['python']} · config hash `{meta['config_hash']}` · seed {config.data.seed} · "
         f"{meta['created_utc']} · {elapsed:.1f} s\n",
         "## Data\n",
-        f"Synthetic operators (built-in default data): experienced {n_exp} and inexperienced "
-        f"{n_inexp} commands at {config.data.period_s * 1e3:.0f} ms, seed {config.data.seed}. "
-        f"Training: the first {a.alpha:.0%} of the experienced operator; accuracy test: the last "
-        f"{a.beta:.0%} of the inexperienced operator.\n",
+        data_text + "\n",
+        *([f"- {n}" for n in notes] + [""] if notes else []),
         "## Controlled losses\n",
-        f"{c.runs} runs of {c.run_duration_s:.0f} s per burst length, {c.bursts_per_run} bursts "
+        f"{c.runs} runs of up to {c.run_duration_s:.0f} s per burst length, up to "
+        f"{c.bursts_per_run} bursts "
         f"of exactly K consecutive lost commands per run, each followed by at least "
         f"{c.min_gap} delivered commands, random windows of the whole "
-        f"inexperienced stream; every policy sees the same runs. Deadline: "
+        f"test data (each inside one segment); every policy sees the same runs. Deadline: "
         f"{'one period' if c.deadline_s is None else f'{c.deadline_s * 1e3:.1f} ms'}.\n",
         "Mean end-effector RMSE per run [mm]:\n",
         markdown_table(_ratio_rows(summary), digits=3),
         "\nAll statistics per burst length and policy:\n",
         markdown_table(summary, digits=3),
         f"\n### Forecasters and policies at K = {max(c.burst_lengths)}\n",
-        "Sorted by mean RMSE. Limit violations count slots whose command breaks the Niryo One's "
-        "position or velocity limits (URDF) or the 5 rad/s^2 acceleration limit, as finite "
-        "differences at the command period; peak accel is the largest such acceleration.\n",
+        f"Sorted by mean RMSE. Limit violations count slots whose command breaks "
+        f"{config.robot}'s " + ("position or velocity limits (URDF) or the 5 rad/s^2 "
+                                "acceleration limit" if config.recording is None else
+                                "position, velocity or acceleration limits (URDF, widened "
+                                "to the recording's own envelope)")
+        + ", as finite differences at the command period; peak accel is the largest such "
+        "acceleration.\n",
         markdown_table(_policy_rows(summary, max(c.burst_lengths)), digits=3),
     ]
     if "controlled" in figures:

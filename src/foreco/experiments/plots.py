@@ -17,6 +17,18 @@ from foreco.forecast.base import Forecaster
 _COLOURS = {"ideal": "black", "hold": "tab:red", "ma": "tab:orange", "var": "tab:blue"}
 
 
+def _colour(name: str, names: list[str]) -> Any:
+    """A colour per name, distinct within one figure: the fixed ones above, then tab20."""
+    import matplotlib
+
+    if name in _COLOURS:
+        return _COLOURS[name]
+    free = [c for k, c in enumerate(matplotlib.colormaps["tab20"].colors)
+            if k not in (0, 1, 2, 3, 6, 7)]           # skip the blues, oranges and reds above
+    others = [n for n in names if n not in _COLOURS]
+    return free[others.index(name) % len(free)]
+
+
 def _pyplot():
     import matplotlib
 
@@ -36,48 +48,52 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def plot_accuracy(result: AccuracyResult, path: Path, caption: str = "") -> Path:
+def plot_accuracy(result: AccuracyResult, path: Path, caption: str = "",
+                  period_s: float = 0.02) -> Path:
     """RMSE (mm and rad) against the forecasting window, each model at its best R."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    models = list(result.config.models)
     for ax, unit, label in ((axes[0], "mm", "end-effector RMSE [mm]"),
                             (axes[1], "rad", "joint RMSE [rad]")):
         for model in result.config.models:
             curve = result.best_curve(model, unit)
             ax.plot(np.arange(1, curve.size + 1), curve, marker="o", ms=3,
-                    color=_COLOURS.get(model), label=f"{model} (R={result.best_lags[model]})")
-        ax.set_xlabel("forecasting window [commands of 20 ms]")
+                    color=_colour(model, models), label=f"{model} (R={result.best_lags[model]})")
+        ax.set_xlabel(f"forecasting window [commands of {period_s * 1e3:.4g} ms]")
         ax.set_ylabel(label)
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend()
+    axes[1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
     fig.suptitle("Forecast accuracy for different forecasting windows" + (f"\n{caption}" if caption else ""),
                  fontsize=9)
     return _save(fig, path)
 
 
-def plot_controlled(summary: list[dict[str, Any]], path: Path, caption: str = "") -> Path:
+def plot_controlled(summary: list[dict[str, Any]], path: Path, caption: str = "",
+                    run_label: str = "per 30 s run") -> Path:
     """Mean end-effector RMSE per burst length and policy (bars, log scale, p95 whiskers)."""
     plt = _pyplot()
     bursts = sorted({r["burst_len"] for r in summary})
     policies = list(dict.fromkeys(r["policy"] for r in summary))
     width = 0.8 / len(policies)
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig, ax = plt.subplots(figsize=(8.5, 3.8))
     for j, policy in enumerate(policies):
         rows = [next(r for r in summary if r["burst_len"] == k and r["policy"] == policy)
                 for k in bursts]
         means = np.array([r["rmse_mm_mean"] for r in rows])
         p95 = np.array([r["rmse_mm_p95"] for r in rows])
         x = np.arange(len(bursts)) + (j - (len(policies) - 1) / 2) * width
-        ax.bar(x, means, width, color=_COLOURS.get(policy), label=policy)
+        ax.bar(x, means, width, color=_colour(policy, policies), label=policy)
         ax.errorbar(x, means, yerr=[np.zeros_like(means), np.maximum(p95 - means, 0)],
                     fmt="none", ecolor="grey", capsize=3)
-        for xi, m in zip(x, means):
-            ax.annotate(f"{m:.2f}", (xi, m), ha="center", va="bottom", fontsize=7)
+        if len(policies) <= 4:                        # more labels than that collide
+            for xi, m in zip(x, means):
+                ax.annotate(f"{m:.2f}", (xi, m), ha="center", va="bottom", fontsize=7)
     ax.set_xticks(np.arange(len(bursts)), [f"{k} consecutive losses" for k in bursts])
     ax.set_yscale("log")
-    ax.set_ylabel("end-effector RMSE per 30 s run [mm]")
-    ax.legend()
+    ax.set_ylabel(f"end-effector RMSE {run_label} [mm]")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7)
     ax.set_title("Controlled losses: mean RMSE (whisker: p95)" + (f"\n{caption}" if caption else ""),
                  fontsize=9)
     return _save(fig, path)
@@ -125,7 +141,10 @@ def plot_burst_trajectory(test: Trajectory, plan: ControlledRun,
         ax.set_ylabel(f"{axis} [mm]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=7, ncol=3)
-    axes[-1].set_xlabel("time in the inexperienced operator's stream [s]")
+    segment = test.metadata.get("segment")
+    where = ("the inexperienced operator's stream" if segment is None
+             else f"segment {segment} of the test data")
+    axes[-1].set_xlabel(f"time in {where} [s]")
     fig.suptitle("End-effector trajectory around a burst of lost commands"
                  + (f"\n{caption}" if caption else ""), fontsize=9)
     return _save(fig, path)
@@ -169,4 +188,29 @@ def plot_channel(model: Any, delays_s: np.ndarray, deadline_s: float, path: Path
     fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.suptitle(f"IEEE 802.11 with interference: {getattr(model, 'n_stations', '?')} stations, "
                  f"p_if={getattr(model, 'p_if', '?')}" + (f"\n{caption}" if caption else ""), fontsize=9)
+    return _save(fig, path)
+
+
+def plot_gains(scores: list[dict[str, Any]], path: Path, caption: str = "",
+               top: int = 8) -> Path:
+    """RMSE / Hold per scenario for the best ``top`` variants (below 1: better than Hold)."""
+    plt = _pyplot()
+    shown = [r for r in scores if r["policy"] != "hold"][:top]
+    scenarios = [k[:-6] for k in (scores[0] if scores else {})
+                 if k.endswith(" /hold") and k not in ("geomean /hold", "worst /hold")]
+    fig, ax = plt.subplots(figsize=(8.5, 3.8))
+    names = [r["policy"] for r in shown]
+    width = 0.8 / max(len(shown), 1)
+    for j, row in enumerate(shown):
+        x = np.arange(len(scenarios)) + (j - (len(shown) - 1) / 2) * width
+        ax.bar(x, [row[f"{s} /hold"] for s in scenarios], width,
+               color=_colour(row["policy"], names),
+               label=row["policy"] + ("" if row["eligible"] else " (not eligible)"))
+    ax.axhline(1.0, color=_COLOURS["hold"], lw=1.2, ls="--", label="hold = 1")
+    ax.set_xticks(np.arange(len(scenarios)), scenarios, fontsize=7, rotation=15)
+    ax.set_yscale("log")
+    ax.set_ylabel("mean RMSE / Hold's")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7)
+    ax.set_title("Each variant against the stock robot (lower is better)"
+                 + (f"\n{caption}" if caption else ""), fontsize=9)
     return _save(fig, path)

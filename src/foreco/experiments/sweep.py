@@ -441,11 +441,23 @@ def _build_context(spec: SweepSpec) -> SweepContext:
     data = sweep_data(spec)
     loaded = _load_models(spec)
     notes = list(data.notes) + _model_notes(spec, data.period_s)
-    fit_on = data.train[0] if len(data.train) == 1 else data.train
     robot = load_robot(spec.robot)
+    train = robot.map_recording(list(data.train))     # the robot's joints from here on
+    test = robot.map_recording(list(data.test))
+    fit_on = train[0] if len(train) == 1 else train
+    limits = None
+    if spec.test_trajectory is not None:
+        # a user's recording: the robot's limits widened to what its operator did, so that
+        # no policy clamps the operator's own commands (the synthetic operators stay inside
+        # the robot's defaults)
+        from foreco.recovery.policy import JointLimits
+
+        limits = JointLimits.for_data(robot, [*train, *test])
+    options = None if limits is None else {"limits": limits.to_mapping()}
     policies = build_variants(spec.policies, lambda name: loaded[name] if name in loaded
-                              else build_model(name, spec.resolved_lags).fit(fit_on), robot)
-    return make_context(data.test, policies, robot, notes=notes)
+                              else build_model(name, spec.resolved_lags).fit(fit_on), robot,
+                              options)
+    return make_context(test, policies, robot, limits, notes=notes)
 
 
 def _model_notes(spec: SweepSpec, period_s: float) -> list[str]:

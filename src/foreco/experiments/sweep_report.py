@@ -254,8 +254,10 @@ def plot_heatmaps(means: Any, path: str | Path, caption: str = "") -> Path:
 
     values = cols["rmse_mm_mean"]
     positive = values[np.isfinite(values) & (values > 0)]
-    vmin = float(positive.min()) if positive.size else 1e-3
     vmax = float(positive.max()) if positive.size else 1.0
+    # a floor 6 decades below the worst cell: rounding-level errors (1e-16 mm) would
+    # otherwise stretch the scale over 18 decades and leave every real difference in one hue
+    vmin = max(float(positive.min()), vmax * 1e-6) if positive.size else 1e-3
     if vmax <= vmin:
         vmin, vmax = vmin / 2, vmax * 2
     norm = LogNorm(vmin=vmin, vmax=vmax)

@@ -1,0 +1,171 @@
+"""``foreco evaluate``: scoring rule, and the whole command on small real-like recordings."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from foreco.errors import ConfigError
+from foreco.experiments.evaluate import EvaluateConfig, score_variants, variant_labels
+
+
+def _ctl(k: int, policy: str, rmse: float, violations: int = 0) -> dict:
+    return {"burst_len": k, "policy": policy, "rmse_mm_mean": rmse, "violations": violations}
+
+
+def _wifi(level: str, policy: str, rmse: float) -> dict:
+    return {"level": level, "policy": policy, "rmse_mm": rmse, "repetition": 0}
+
+
+def test_a_variant_worse_than_hold_in_one_scenario_is_not_recommended():
+    controlled = [_ctl(5, "hold", 1.0), _ctl(5, "var", 0.1), _ctl(5, "ma", 0.8),
+                  _ctl(25, "hold", 2.0), _ctl(25, "var", 2.5), _ctl(25, "ma", 1.9)]
+    wifi = [_wifi("w", "hold", 1.0), _wifi("w", "var", 0.2), _wifi("w", "ma", 0.9)]
+    rows, best = score_variants(controlled, wifi)
+    by = {r["policy"]: r for r in rows}
+    assert not by["var"]["eligible"]              # best geomean, but worse than Hold at K=25
+    assert by["var"]["worst /hold"] == pytest.approx(1.25)
+    assert best == "ma"
+    assert by["ma"]["K=25 /hold"] == pytest.approx(0.95)
+
+
+def test_more_limit_violations_than_hold_is_not_eligible_and_hold_is_the_fallback():
+    controlled = [_ctl(5, "hold", 1.0, 2), _ctl(5, "var", 0.5, 3)]
+    rows, best = score_variants(controlled, [])
+    assert best == "hold"
+    assert not next(r for r in rows if r["policy"] == "var")["eligible"]
+
+
+def test_variant_labels_put_every_switch_set_on_var_and_the_best_model():
+    labels = variant_labels(("hold", "ma", "var", "cv"), "cv")
+    assert labels[:4] == ("hold", "ma", "var", "cv")
+    assert "var+fade+limits" in labels and "cv+fade+limits" in labels
+    assert "hold+fade" not in labels
+
+
+@pytest.mark.parametrize("field, value", [("alpha", 1.0), ("validation", 0.0), ("runs", 0),
+                                          ("pauses", "drop"), ("data", "")])
+def test_bad_config_values_name_the_field(field, value):
+    values = {"data": "x.csv", field: value}
+    with pytest.raises(ConfigError, match=field):
+        EvaluateConfig(**values)
+
+
+def test_models_must_include_hold():
+    with pytest.raises(ConfigError, match="hold"):
+        EvaluateConfig(data="x.csv", models=("var",))
+
+
+def _small(tmp_path, **changes):
+    from foreco.experiments.evaluate import quick_config
+
+    from .recordings import write_csv
+
+    data = write_csv(tmp_path / "rec.csv", (160, 120, 200, 90, 150, 140), period_s=0.15)
+    base = EvaluateConfig(data=str(data), output_dir=str(tmp_path / "out"), figures=False,
+                          models=("hold", "var", "cv"), wifi_repetitions=2, runs=3)
+    return dataclass_replace(quick_config(base), **changes)
+
+
+def dataclass_replace(config, **changes):
+    import dataclasses
+
+    return dataclasses.replace(config, **changes)
+
+
+def test_evaluate_uses_every_segment_at_the_data_period_and_writes_a_usable_model(tmp_path):
+    from foreco.experiments.evaluate import run_evaluate
+    from foreco.forecast.base import load_forecaster
+
+    report = run_evaluate(_small(tmp_path), show_progress=False, out=open("/dev/null", "w"))
+    results = json.loads((report.parent / "results.json").read_text())
+    summary = results["summary"]
+    assert summary["recording"]["n_segments"] == 6
+    assert summary["recording"]["n_commands"] == 860
+    assert summary["recording"]["period_s"] == pytest.approx(0.15)
+    assert summary["train"]["n_segments"] + summary["test"]["n_segments"] == 6
+    assert summary["train"]["n_commands"] + summary["test"]["n_commands"] == 860
+    # the recommendation is never worse than Hold in any scenario
+    rec = results["recommended"]
+    row = next(r for r in results["scores"] if r["policy"] == rec)
+    assert row["worst /hold"] <= 1.0 + 1e-9
+    model = load_forecaster(report.parent / "model.npz")
+    assert model.period_s_ == pytest.approx(0.15)
+    assert rec.split("+")[0] == model.name
+    text = report.read_text()
+    assert "6 segments, 860 commands at 150 ms" in text
+    assert results["config_hash"] in text and results["foreco_version"] in text
+
+
+def test_evaluate_is_reproducible_for_a_seed(tmp_path):
+    from foreco.experiments.evaluate import run_evaluate
+
+    sink = open("/dev/null", "w")
+    first = run_evaluate(_small(tmp_path), show_progress=False, out=sink)
+    second = run_evaluate(_small(tmp_path), show_progress=False, out=sink)
+    a, b = (json.loads((p.parent / "results.json").read_text()) for p in (first, second))
+    assert a["scores"] == b["scores"] and a["controlled"] == b["controlled"]
+
+
+def test_an_unwritable_output_dir_fails_before_any_work(tmp_path):
+    from foreco.experiments.evaluate import run_evaluate
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    config = _small(tmp_path, output_dir=str(blocker / "sub"))
+    with pytest.raises(ConfigError, match="not a writable folder"):
+        run_evaluate(config, show_progress=False, out=open("/dev/null", "w"))
+
+
+def test_the_cli_runs_evaluate_with_a_config_file_and_flags(tmp_path, capsys):
+    from foreco.cli import main
+
+    from .recordings import write_csv
+
+    data = write_csv(tmp_path / "rec.csv", (160, 120, 200, 90, 150, 140), period_s=0.15)
+    config = tmp_path / "eval.toml"
+    config.write_text('models = ["hold", "var"]\nfigures = false\nruns = 2\n'
+                      'wifi_repetitions = 1\nsynthetic_baseline = false\n')
+    code = main(["evaluate", str(data), "--config", str(config), "--quick", "--no-progress",
+                 "--output-dir", str(tmp_path / "out"), "--seed", "3"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "6 segments, 860 commands at 150 ms" in printed and "recommended:" in printed
+    [run] = list((tmp_path / "out").glob("evaluate-*"))
+    results = json.loads((run / "results.json").read_text())
+    assert results["config"]["seed"] == 3 and results["config"]["models"] == ["hold", "var"]
+
+
+def test_the_cli_names_a_bad_evaluate_flag(tmp_path, capsys):
+    from foreco.cli import main
+
+    from .recordings import write_csv
+
+    data = write_csv(tmp_path / "rec.csv", (60, 60), period_s=0.15)
+    assert main(["evaluate", str(data), "--alpha", "1.5", "--output-dir",
+                 str(tmp_path / "out")]) == 2
+    assert "alpha" in capsys.readouterr().err
+
+
+def test_demo_runs_the_paper_experiment_on_a_recording(tmp_path):
+    import dataclasses
+
+    from foreco.experiments.demo import DemoConfig, quick_config, run_demo
+
+    from .recordings import write_csv
+
+    data = write_csv(tmp_path / "rec.csv", (400, 300, 500, 350, 450), period_s=0.0667)
+    base = quick_config(DemoConfig())
+    config = dataclasses.replace(
+        base, recording=str(data), output_dir=str(tmp_path / "out"), figures=False,
+        quick_sweep=False, policies=("hold", "var", "var+fade+limits"),
+        accuracy=dataclasses.replace(base.accuracy, models=("hold", "var"), lags=(2, 5)))
+    report = run_demo(config, show_progress=False, out=open("/dev/null", "w"))
+    text = report.read_text()
+    assert "5 segments, 2,000 commands at 66.7 ms" in text
+    results = json.loads((report.parent / "results.json").read_text())
+    rows = results["controlled"]["rows"]
+    assert rows and all(r["n_commands"] <= 500 for r in rows)     # inside one segment
