@@ -103,6 +103,25 @@ def test_live_refuses_a_model_trained_at_another_period(tmp_path, model_file, ca
     assert not (tmp_path / "live" / "live.json").exists()
 
 
+@pytest.mark.parametrize("steps", [[], ["--forecast-steps", "3"]])
+def test_controller_refuses_a_model_trained_at_another_period(tmp_path, model_file, capsys,
+                                                              steps):
+    from foreco.forecast import load_forecaster
+    from foreco.runtime.controller import Controller
+
+    path = _recording(tmp_path, lengths=(30,))  # 150 ms; the model was trained at 20 ms
+    assert main(["controller", "--source", str(path), "--target", "127.0.0.1:9",
+                 "--model-file", str(model_file), *steps]) == 2
+    captured = capsys.readouterr()
+    assert str(model_file) in captured.err and "20 ms" in captured.err
+    assert "the controller's period is 150 ms" in captured.err
+    assert "sending" not in captured.out  # refused before anything was sent
+    # the library refuses it too, before it opens its outbox
+    with pytest.raises(ConfigError, match=r"trained at a period of 20 ms.*'period_s' is 150 ms"):
+        Controller(np.zeros((5, 6)), "127.0.0.1:9", period_s=0.15,
+                   forecaster=load_forecaster(model_file), forecast_steps=2)
+
+
 def test_foreco_live_runs_a_recording_at_its_period(tmp_path, capsys):
     from foreco.data.recording import load_recording
     from foreco.forecast import VAR

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -12,6 +11,7 @@ from foreco.config import config_hash
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.experiments.progress import progress_bar
+from foreco.forecast.period import check_model_period, model_period_s  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -83,37 +83,3 @@ def operator_at_period(profile: str, config: DatasetConfig, period_s: float
     out = resample(traj, float(period_s))
     return out, (f"the synthetic {profile} operator was built at {config.period_s * 1e3:.4g} ms "
                  f"and resampled to {float(period_s) * 1e3:.4g} ms ({len(out):,} commands)")
-
-
-def model_period_s(model: Any) -> float | None:
-    """The period a fitted or loaded forecaster was trained at (None: not recorded)."""
-    value = getattr(model, "period_s_", None)
-    return None if value is None else float(value)
-
-
-def check_model_period(model: Any, period_s: float, source: str = "the model") -> str:
-    """Refuse a forecaster trained at another period than ``period_s``.
-
-    Returns
-    -------
-    str
-        Empty, or a note when the model does not record its period (fitted on bare arrays,
-        or a file written before models recorded it): then it cannot be checked.
-
-    Raises
-    ------
-    ConfigError
-        If the model records a period other than ``period_s`` (a VAR's coefficients are per
-        period: at another period its forecasts are wrong, not merely worse).
-    """
-    import math
-
-    trained = model_period_s(model)
-    if trained is None:
-        return (f"{source} does not record the period it was trained at; it cannot be checked "
-                f"against {float(period_s) * 1e3:.4g} ms")
-    if not math.isclose(trained, float(period_s), rel_tol=1e-6):
-        raise ConfigError(f"{source} was trained at {trained * 1e3:.4g} ms but the data runs at "
-                          f"{float(period_s) * 1e3:.4g} ms; train it at this period (or resample "
-                          f"the data to {trained * 1e3:.4g} ms with --period-ms / period_s)")
-    return ""

@@ -11,6 +11,7 @@ from foreco.forecast.base import (
 )
 from foreco.forecast.kalman import Kalman
 from foreco.forecast.online import OnlineVAR
+from foreco.forecast.period import PERIOD_RTOL, check_model_period, model_period_s
 from foreco.forecast.seq2seq import Seq2Seq
 from foreco.forecast.simple import ConstantVelocity, Hold, MovingAverage
 from foreco.forecast.smoothing import ExponentialSmoothing
@@ -18,7 +19,7 @@ from foreco.forecast.var import VAR, companion_matrix, fit_var_ols, var_forecast
 
 __all__ = [
     "ConstantVelocity", "ExponentialSmoothing", "FitSummary", "Forecaster", "ForecastStream",
-    "Hold", "Kalman", "MovingAverage", "OnlineVAR", "Seq2Seq", "VAR",
-    "check_is_fitted", "companion_matrix", "fit_var_ols", "load_forecaster",
-    "make_forecaster", "registered_forecasters", "var_forecast",
+    "Hold", "Kalman", "MovingAverage", "OnlineVAR", "PERIOD_RTOL", "Seq2Seq", "VAR",
+    "check_is_fitted", "check_model_period", "companion_matrix", "fit_var_ols", "load_forecaster",
+    "make_forecaster", "model_period_s", "registered_forecasters", "var_forecast",
 ]

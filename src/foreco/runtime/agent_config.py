@@ -12,6 +12,14 @@ difference above 1e-6) is refused. A model that does not record its period (fitt
 arrays, or an older file) is accepted with a warning, printed and kept in
 ``AgentSetup.warnings``.
 
+Limits. The decoder refuses a datagram whose joints or forecasts lie outside the position
+bounds by more than ``limits_tolerance`` (5 mrad: URDF limits are written rounded). The bounds
+are the limits the policy uses (its ``limits`` switch), else ``limits`` (a table, e.g.
+``JointLimits.for_data(robot, recording).to_mapping()``: the URDF widened to the operator's
+envelope, never below the recording), else the URDF of ``limits_robot``. So what the policy
+injects never exceeds its limits, and every on-time command inside the bounds runs as sent;
+``foreco live`` passes the limits of the recording it replays, so all of its commands are.
+
 TOML (``foreco agent --config agent.toml``; CLI flags override)::
 
     [agent]
@@ -47,7 +55,6 @@ On ROS 1 (see :mod:`foreco.runtime.ros1`)::
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,13 +64,17 @@ import numpy as np
 from foreco.errors import ConfigError, ForecoError
 from foreco.runtime.transport import TransportConfig, default_address
 
-__all__ = ["AgentConfig", "AgentSetup", "DEFAULT_PERIOD_S", "check_model_period",
-           "load_agent_config", "prepare_agent"]
+__all__ = ["AgentConfig", "AgentSetup", "DEFAULT_PERIOD_S", "LIMITS_TOLERANCE",
+           "check_model_period", "load_agent_config", "prepare_agent"]
 
 #: Omega when neither the configuration nor the model file gives one (the paper's 50 Hz)
 DEFAULT_PERIOD_S = 0.02
-#: relative tolerance between the agent's period and the model file's
-PERIOD_RTOL = 1e-6
+#: rad of slack on the decoder's position bounds: URDF limits are written rounded (the Piper's
+#: joint5 upper limit is 1.22 rad for its firmware's 70 degrees = 1.2217 rad, and a real
+#: operator at that stop sends up to 1.2217 rad); a limit written to two decimals is off by up
+#: to 5 mrad. The decoder is a gate against corrupt and hostile datagrams, not the arm's own
+#: limit check.
+LIMITS_TOLERANCE = 0.005
 
 
 @dataclass(frozen=True)
@@ -102,8 +113,18 @@ class AgentConfig:
     policy : dict, optional
         Policy switches for :func:`foreco.recovery.policy_from_mapping`.
     limits_robot : str, optional
-        Robot whose URDF joint limits the decoder enforces (default ``"niryo_one"``;
-        ``""`` disables the check).
+        Robot (name or URDF path) whose URDF position limits the decoder enforces and from
+        which a ``policy.limits`` switch starts (default ``"niryo_one"``; ``""`` disables the
+        check). A robot with another number of joints than ``joint_count`` is not used.
+    limits : dict, optional
+        The joint limits of this robot and operator, a table of ``lower``, ``upper``,
+        ``velocity`` and ``acceleration`` (:meth:`foreco.recovery.JointLimits.to_mapping`, e.g.
+        of ``JointLimits.for_data(robot, recording)``, which ``foreco live`` passes): the
+        decoder's bounds and the base of a ``policy.limits`` switch, instead of the URDF's.
+    limits_tolerance : float
+        Slack (rad) on both sides of the decoder's bounds, >= 0 (default
+        :data:`LIMITS_TOLERANCE`, 5 mrad). The decoder's bounds are the position limits the
+        policy uses (its ``limits`` switch), else ``limits``, else ``limits_robot``'s URDF.
     log_file, summary_file : str, optional
         Tick log (CSV) and telemetry summary (JSON, written atomically at exit).
     idle_timeout_s : float
@@ -139,6 +160,8 @@ class AgentConfig:
     robot_key_file: str | None = None
     policy: dict | None = None
     limits_robot: str = "niryo_one"
+    limits: dict | None = None
+    limits_tolerance: float = LIMITS_TOLERANCE
     log_file: str | None = None
     summary_file: str | None = None
     idle_timeout_s: float = 2.0
@@ -163,6 +186,14 @@ class AgentConfig:
         if isinstance(self.joint_count, bool) or not isinstance(self.joint_count, int) \
                 or not 1 <= self.joint_count <= 16:
             raise ConfigError(f"'agent.joint_count' must be an int in 1..16, got {self.joint_count!r}")
+        if isinstance(self.limits_tolerance, bool) \
+                or not isinstance(self.limits_tolerance, (int, float)) \
+                or not (np.isfinite(self.limits_tolerance) and self.limits_tolerance >= 0):
+            raise ConfigError(f"'agent.limits_tolerance' must be a number >= 0 (rad), got "
+                              f"{self.limits_tolerance!r}")
+        if self.limits is not None and not isinstance(self.limits, dict):
+            raise ConfigError(f"'agent.limits' must be a table of lower, upper, velocity and "
+                              f"acceleration, got {self.limits!r}")
         if self.policy is not None and not isinstance(self.policy, dict):
             raise ConfigError(f"'agent.policy' must be a table of switches, got {self.policy!r}")
         kind = self.transport.kind
@@ -238,6 +269,10 @@ def check_model_period(forecaster: Any, period_s: float | None, model_file: str
                        ) -> tuple[float, str]:
     """The agent's period for a model, and a warning ("" if none).
 
+    The agent's default (``period_s`` None: the model's own period, else
+    :data:`DEFAULT_PERIOD_S`) followed by the one rule,
+    :func:`foreco.forecast.check_model_period`.
+
     Parameters
     ----------
     forecaster : Forecaster
@@ -245,30 +280,23 @@ def check_model_period(forecaster: Any, period_s: float | None, model_file: str
         unknown).
     period_s : float or None
         The agent's configured period (None: take the model's).
+    model_file : str
+        The file, for the messages.
 
     Raises
     ------
     ConfigError
-        If both are known and differ by more than :data:`PERIOD_RTOL` (relative).
+        If both are known and differ by more than
+        :data:`foreco.forecast.period.PERIOD_RTOL` (relative).
     """
+    from foreco.forecast.period import check_model_period as check
+
     trained = getattr(forecaster, "period_s_", None)
     if period_s is None:
-        if trained is not None:
-            return float(trained), ""
-        period_s = DEFAULT_PERIOD_S
-    if trained is None:
-        return float(period_s), (f"'agent.model_file' = {model_file!r} does not record the "
-                                 f"period it was trained at; running it at "
-                                 f"{period_s * 1e3:g} ms, which must be its training period "
-                                 f"(train it again with 'foreco train' to record it)")
-    if not math.isclose(float(trained), float(period_s), rel_tol=PERIOD_RTOL, abs_tol=0.0):
-        raise ConfigError(f"'agent.model_file' = {model_file!r} was trained at a period of "
-                          f"{trained * 1e3:g} ms ({trained!r} s), but 'agent.period_s' is "
-                          f"{period_s * 1e3:g} ms ({period_s!r} s): its forecasts would be for "
-                          f"another command rate; train a model at {period_s * 1e3:g} ms "
-                          f"('foreco train DATA --period-ms {period_s * 1e3:g}') or run the "
-                          f"agent at {trained * 1e3:g} ms")
-    return float(period_s), ""
+        period_s = DEFAULT_PERIOD_S if trained is None else float(trained)
+    note = check(forecaster, period_s, f"'agent.model_file' = {model_file!r}",
+                 against="'agent.period_s'")
+    return float(period_s), note
 
 
 def _hold(d: int):
@@ -306,27 +334,57 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
         period = DEFAULT_PERIOD_S if config.period_s is None else config.period_s
     if period != config.period_s:
         config = dataclasses.replace(config, period_s=period)
+    robot = _limits_robot(config)
+    base = _agent_limits(config)
     try:
-        policy = policy_from_mapping(config.policy)
+        policy = policy_from_mapping(config.policy, "niryo_one" if robot is None else robot,
+                                     limits=base)
         policy.check_joints(config.joint_count)
     except ForecoError as exc:
         raise ConfigError(f"'agent.policy' = {config.policy!r}: {exc}") from None
     key = load_key(config.key_file) if config.key_file else None
     robot_key = load_key(config.robot_key_file) if config.robot_key_file else None
-    limits = None
-    if config.limits_robot:
-        from foreco.robot import load_robot
-
-        try:
-            robot = load_robot(config.limits_robot)
-        except ForecoError as exc:
-            raise ConfigError(f"'agent.limits_robot' = {config.limits_robot!r}: {exc}") from None
-        if robot.n_joints == config.joint_count:
-            limits = robot
-    decoder = Decoder(config.joint_count, key=key, limits=limits)
+    # the decoder's bounds: the limits the policy uses, else 'limits', else the URDF's
+    bounds = next((b for b in (policy.limits, base, robot) if b is not None), None)
+    limits = None if bounds is None else (bounds.lower, bounds.upper)
+    decoder = Decoder(config.joint_count, key=key, limits=limits,
+                      tolerance=config.limits_tolerance)
     for note in notes:  # once every check has passed
         print(f"foreco agent: warning: {note}", file=sys.stderr, flush=True)
     return AgentSetup(config, forecaster, policy, key, robot_key, decoder, notes)
+
+
+def _limits_robot(config: AgentConfig) -> Any:
+    """The Robot of ``limits_robot`` (None: no robot, or one with another number of joints)."""
+    if not config.limits_robot:
+        return None
+    from foreco.robot import load_robot
+
+    try:
+        robot = load_robot(config.limits_robot)
+    except ForecoError as exc:
+        raise ConfigError(f"'agent.limits_robot' = {config.limits_robot!r}: {exc}") from None
+    return robot if robot.n_joints == config.joint_count else None
+
+
+def _agent_limits(config: AgentConfig) -> Any:
+    """``agent.limits`` as a JointLimits for ``joint_count`` joints (None when not given)."""
+    if config.limits is None:
+        return None
+    from foreco.recovery import JointLimits
+
+    fields = ("lower", "upper", "velocity", "acceleration")
+    if set(config.limits) != set(fields):
+        raise ConfigError(f"'agent.limits' must be a table of exactly {list(fields)} "
+                          f"(JointLimits.to_mapping()), got {sorted(config.limits)}")
+    try:
+        limits = JointLimits(**config.limits)
+    except ForecoError as exc:
+        raise ConfigError(f"'agent.limits': {exc}") from None
+    if limits.n_joints != config.joint_count:
+        raise ConfigError(f"'agent.limits' are for {limits.n_joints} joints, "
+                          f"'agent.joint_count' is {config.joint_count}")
+    return limits
 
 
 def _check_model_joint_names(forecaster: Any, config: AgentConfig) -> str:

@@ -119,7 +119,7 @@ def _source_segments(source: str, period_s: float | None, pauses: str) -> list:
 
 
 def load_replay(source: str, period_s: float | None = None, pauses: str = "split",
-                join_hold_s: float = JOIN_HOLD_S) -> Replay:
+                join_hold_s: float = JOIN_HOLD_S, robot=None) -> Replay:
     """The command stream of ``source`` for a controller (see the module docstring).
 
     Parameters
@@ -136,6 +136,10 @@ def load_replay(source: str, period_s: float | None = None, pauses: str = "split
         How a recording's pauses are read (:func:`foreco.data.load_recording`).
     join_hold_s : float
         Seconds the last command of a segment is held before the next one (>= 0).
+    robot : Robot, optional
+        Map the segments into this robot's joints as they are loaded
+        (:meth:`foreco.robot.Robot.map_recording`: its joint map's columns, sign, scale and
+        offset; a robot without a map only checks the joint count).
     """
     import math
 
@@ -147,6 +151,8 @@ def load_replay(source: str, period_s: float | None = None, pauses: str = "split
     if not float(join_hold_s) >= 0:
         raise ConfigError(f"'join_hold_s' must be >= 0, got {join_hold_s!r}")
     segments = _source_segments(source, period_s, pauses)
+    if robot is not None:
+        segments = robot.map_recording(segments)
     own = sorted({round(s.period_s, 12) for s in segments})
     resampled_from = None
     if period_s is not None and not all(math.isclose(p, float(period_s), rel_tol=1e-9)
@@ -171,6 +177,9 @@ def load_replay(source: str, period_s: float | None = None, pauses: str = "split
     if resampled_from is not None or (period_s is not None and len(own) > 1):
         was = " and ".join(f"{p * 1e3:.4g} ms" for p in own)
         note += f", resampled from {was} to {period * 1e3:.4g} ms"
+    if robot is not None and getattr(robot, "joint_map", None) is not None:
+        note += (f", mapped into the joints {list(robot.joint_names)} of robot {robot.name!r} "
+                 f"by its joint map")
     if len(segments) > 1:
         note += (f"; the {len(segments)} segments in order, the last command of each held "
                  f"for {n_hold} period(s) ({n_hold * period:.3g} s) at each of the "
@@ -216,7 +225,9 @@ class Controller:
     key : bytes, optional
         HMAC key (:func:`foreco.runtime.protocol.load_key`).
     forecaster : Forecaster, optional
-        Fitted model for piggybacked forecasts; needs ``forecast_steps`` >= 1.
+        Fitted model for piggybacked forecasts; needs ``forecast_steps`` >= 1. A model trained
+        at another period than ``period_s`` is refused
+        (:func:`foreco.forecast.check_model_period`).
     forecast_steps : int
         k forecast steps per packet (0: none).
     transport : Transport, TransportConfig or str, optional
@@ -235,6 +246,12 @@ class Controller:
         self.key = key
         if forecast_steps and forecaster is None:
             raise ConfigError(f"'forecast_steps' is {forecast_steps} but no forecaster was given")
+        if forecaster is not None:  # refuses a model trained at another period
+            from foreco.forecast.period import check_model_period
+
+            check_model_period(forecaster, self.period_s,
+                               f"the controller's forecaster {type(forecaster).__name__}",
+                               against="the controller's 'period_s'")
         self.forecaster = forecaster
         self.forecast_steps = int(forecast_steps)
         self.stats = ControllerStats(lateness_ns=[])

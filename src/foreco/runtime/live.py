@@ -27,6 +27,13 @@ file that records another period is refused with a clear error (one that records
 with a note). Without a model file, FoReCo is VAR(R) on the synthetic experienced operator at
 that period (built at 20 ms and resampled when the data's period differs).
 
+The arm: ``robot`` (``--robot niryo_one|piper|PATH.urdf``) maps the recording into its joints
+where it is loaded (:meth:`foreco.robot.Robot.map_recording`), gives the kinematics of the
+end-effector errors and the servo's velocity limits, and bounds the agent: its URDF limits
+widened to the replayed recording (:func:`replay_limits`) are the decoder's bounds and the base
+of a ``policy.limits`` switch (:func:`live_agent_config`), so over a perfect link every command
+sent is executed as sent (the Piper's joint5 sits 1.73 mrad above its URDF's rounded limit).
+
 Metric: the *ideal* trajectory is the controller's commands run through the same servo model
 (same configuration and initial pose) over a perfect link; ``rmse_robot_mm`` is the end-effector
 RMSE of the robot's recorded joint states against it, period by period. ``rmse_commands_mm``
@@ -37,6 +44,7 @@ simulator reports.
 from __future__ import annotations
 
 import dataclasses
+import math
 import secrets
 import threading
 from dataclasses import dataclass
@@ -47,7 +55,8 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.runtime.link import LinkConfig, burst_count_for
 
-__all__ = ["LiveConfig", "resolve_live", "run_live", "run_pipeline", "scenario_link"]
+__all__ = ["LiveConfig", "live_agent_config", "replay_limits", "resolve_live", "run_live",
+           "run_pipeline", "scenario_link"]
 
 
 @dataclass(frozen=True)
@@ -76,12 +85,18 @@ class LiveConfig:
     transport: str = "udp"
     pauses: str = "split"
     join_hold_s: float = 1.0
+    #: the arm: a bundled robot's name or a URDF path (its kinematics score the runs, its
+    #: joint map maps the recording, its URDF widened to the recording bounds the agent)
+    robot: str = "niryo_one"
 
     def __post_init__(self) -> None:
         from foreco.runtime.transport import TRANSPORTS
 
         if not float(self.duration_s) > 0:
             raise ConfigError(f"'live.duration_s' must be > 0, got {self.duration_s!r}")
+        if not isinstance(self.robot, str) or not self.robot:
+            raise ConfigError(f"'live.robot' must be a robot name or a URDF path, got "
+                              f"{self.robot!r}")
         if self.transport not in TRANSPORTS:
             raise ConfigError(f"'live.transport' must be one of {list(TRANSPORTS)}, got "
                               f"{self.transport!r}")
@@ -128,10 +143,43 @@ def resolve_live(config: LiveConfig):
     Replay
         :func:`foreco.runtime.controller.load_replay` of the source.
     """
+    config, replay, _ = _resolve(config)
+    return config, replay
+
+
+def _resolve(config: LiveConfig):
+    """:func:`resolve_live`, and the Robot of ``config.robot`` the replay was mapped into."""
+    from foreco.robot import load_robot
     from foreco.runtime.controller import load_replay
 
-    replay = load_replay(config.source, config.period_s, config.pauses, config.join_hold_s)
-    return dataclasses.replace(config, period_s=replay.period_s), replay
+    robot = load_robot(config.robot)
+    replay = load_replay(config.source, config.period_s, config.pauses, config.join_hold_s,
+                         robot=robot)
+    return dataclasses.replace(config, period_s=replay.period_s), replay, robot
+
+
+def replay_limits(robot, replay):
+    """:meth:`~foreco.recovery.JointLimits.for_data` of ``robot`` on every segment of
+    ``replay`` (its commands at the replay's period, never across a join): the limits the live
+    agent's decoder and ``policy.limits`` use, never below a command the controller sends."""
+    from foreco.data.trajectory import Trajectory
+    from foreco.recovery import JointLimits
+
+    segments = [Trajectory(replay.commands[replay.segment == k], replay.period_s,
+                           replay.joint_names) for k in range(replay.n_segments)]
+    return JointLimits.for_data(robot, segments)
+
+
+def live_agent_config(config: LiveConfig, replay, robot):
+    """The agent's settings of a live run (both variants; FoReCo adds ``config.policy``): the
+    replay's period and joints, and the robot's limits widened to the replay
+    (:func:`replay_limits`) as the decoder's bounds and the base of ``policy.limits``, so that
+    over a perfect link every command the controller sends is executed as sent."""
+    from foreco.runtime.agent_config import AgentConfig
+
+    return AgentConfig(joint_count=replay.commands.shape[1], period_s=replay.period_s,
+                       limits_robot=config.robot,
+                       limits=replay_limits(robot, replay).to_mapping())
 
 
 def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
@@ -300,8 +348,7 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
 def _var_model(config: LiveConfig):
     """``(model, note)``: the model file (checked against the period), or VAR(lags) trained on
     the synthetic experienced operator at the period (cached under the output folder)."""
-    from foreco.experiments.datasets import check_model_period
-    from foreco.forecast.base import load_forecaster
+    from foreco.forecast import check_model_period, load_forecaster
 
     if config.model_file:
         model = load_forecaster(config.model_file)
@@ -324,7 +371,7 @@ def _var_model(config: LiveConfig):
 def run_live(config: LiveConfig, log=print) -> dict:
     """Every scenario, without and with FoReCo; writes ``live.json``, ``live.md``, joint
     states and the figure into ``config.output_dir``; returns the report data."""
-    from foreco.runtime.agent_config import AgentConfig, prepare_agent
+    from foreco.runtime.agent_config import prepare_agent
     from foreco.runtime.live_report import run_metrics, write_live_report
     from foreco.runtime.robot import save_joint_states
     from foreco.runtime.servo import ServoConfig
@@ -336,16 +383,21 @@ def run_live(config: LiveConfig, log=print) -> dict:
         from foreco.runtime.transport import TransportConfig, open_transport
 
         open_transport(TransportConfig(kind=config.transport, ros_node="foreco_live")).close()
-    config, replay = resolve_live(config)
+    config, replay, robot = _resolve(config)
     out_dir = Path(config.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     commands = replay.window(config.start, config.n_commands)
     notes = [replay.note + f"; this run: commands {config.start}..{config.start + len(commands) - 1}"
              f" ({len(commands)} at {config.period_s * 1e3:.4g} ms)"]
-    servo = ServoConfig(n_joints=commands.shape[1], period_s=config.period_s,
-                        initial_position=tuple(commands[0]))
+    # the arm's URDF velocity limits; ~1 ms internal steps that divide the period (15 fps:
+    # 66.7 ms = 67 steps of 0.995 ms)
+    substeps = max(1, round(config.period_s / 0.001))
+    step = 0.001 if math.isclose(substeps * 0.001, config.period_s, rel_tol=1e-9) \
+        else config.period_s / substeps
+    servo = ServoConfig(n_joints=commands.shape[1], period_s=config.period_s, step_s=step,
+                        initial_position=tuple(commands[0]), robot=config.robot)
     key = secrets.token_bytes(32) if config.authenticate and config.transport != "ros1" else None
-    base = AgentConfig(joint_count=commands.shape[1], period_s=config.period_s)
+    base = live_agent_config(config, replay, robot)
     hold = prepare_agent(base)
     foreco = prepare_agent(dataclasses.replace(base, policy=config.policy))
     foreco.forecaster, model_note = _var_model(config)
@@ -355,7 +407,8 @@ def run_live(config: LiveConfig, log=print) -> dict:
     for item in (hold, foreco):
         if key is not None:
             item.decoder = type(item.decoder)(commands.shape[1], key=key,
-                                              limits=item.decoder.limits)
+                                              limits=item.decoder.limits,
+                                              tolerance=item.decoder.tolerance)
             item.key = key
     runs = []
     for name in config.scenarios:
@@ -365,7 +418,7 @@ def run_live(config: LiveConfig, log=print) -> dict:
             setup.decoder.reset_counters()
             log(f"live: {name} / {variant}: {config.duration_s:g} s ...")
             result = run_pipeline(commands, link_config, setup, servo, key, config.transport)
-            metrics = run_metrics(commands, result, servo)
+            metrics = run_metrics(commands, result, servo, robot)
             runs.append({"scenario": name, "variant": variant, "transport": config.transport,
                          "link_config": link_config.to_dict(),
                          "policy": setup.policy.label(), "forecaster": repr(setup.forecaster),
@@ -375,4 +428,5 @@ def run_live(config: LiveConfig, log=print) -> dict:
                               out_dir / f"joint_states-{name}-{variant}.npz")
             log(f"live: {name} / {variant}: rmse robot {metrics['rmse_robot_mm']:.2f} mm, "
                 f"commands {metrics['rmse_commands_mm']:.2f} mm")
-    return write_live_report(config, commands, servo, runs, out_dir, log=log, notes=notes)
+    return write_live_report(config, commands, servo, runs, out_dir, log=log, notes=notes,
+                             robot=robot)

@@ -18,10 +18,13 @@ def ideal_states(commands: np.ndarray, servo) -> np.ndarray:
     return model.run(commands)[0]
 
 
-def _fk():
+def _fk(robot="niryo_one"):
+    """Forward kinematics of ``robot`` (a Robot, a bundled robot's name or a URDF path)."""
+    if hasattr(robot, "forward_kinematics"):
+        return robot.forward_kinematics
     from foreco.robot import load_robot
 
-    return load_robot().forward_kinematics
+    return load_robot(robot).forward_kinematics
 
 
 def added_latency_ns(agent_summary: dict, arrivals: np.ndarray, period_s: float) -> np.ndarray:
@@ -53,11 +56,14 @@ def _percentiles_us(values_ns: np.ndarray) -> dict:
             "max_us": float(np.max(values_ns) / 1e3)}
 
 
-def run_metrics(commands: np.ndarray, result: dict, servo) -> dict:
-    """End-effector RMSE of one run (robot states and executed commands) and its counts."""
+def run_metrics(commands: np.ndarray, result: dict, servo, robot="niryo_one") -> dict:
+    """End-effector RMSE of one run (robot states and executed commands) and its counts.
+
+    ``robot`` (a Robot, name or URDF path; the arm the commands are for) gives the
+    kinematics."""
     from foreco.experiments.metrics import rmse_mm
 
-    fk = _fk()
+    fk = _fk(robot)
     n = len(commands)
     ideal = ideal_states(commands, servo)
     robot_q = result["robot"]["q"][:n]
@@ -104,7 +110,7 @@ def _table(runs: list[dict]) -> list[str]:
     return rows
 
 
-def _figure(config, commands, servo, runs, path: Path) -> str | None:
+def _figure(config, commands, servo, runs, path: Path, robot) -> str | None:
     try:
         import matplotlib
 
@@ -112,7 +118,7 @@ def _figure(config, commands, servo, runs, path: Path) -> str | None:
         import matplotlib.pyplot as plt
     except ImportError:
         return "matplotlib is not installed: no figure"
-    fk = _fk()
+    fk = _fk(robot)
     scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
     ideal_xyz = fk(ideal_states(commands, servo)) * 1e3
     t = np.arange(len(commands)) * config.period_s
@@ -150,18 +156,21 @@ def _authenticated(config) -> bool:
 
 
 def write_live_report(config, commands, servo, runs, out_dir: Path, log=print,
-                      notes=()) -> dict:
+                      notes=(), robot=None) -> dict:
     """Write ``live.json`` and ``live.md`` (and ``live.png``) atomically; return the data.
 
-    ``notes`` (what was replayed, at which period, which model) go into both."""
+    ``notes`` (what was replayed, at which period, which model) go into both; ``robot`` (a
+    Robot; default: ``config.robot`` loaded) gives the figure's kinematics."""
     import dataclasses
 
     from foreco import __version__
     from foreco.fileio import atomic_write_text
     from foreco.runtime.telemetry import write_json_atomic
 
-    note = _figure(config, commands, servo, runs, out_dir / "live.png") if config.figure \
-        else "figure disabled"
+    robot = config.robot if robot is None else robot
+    arm = config.robot
+    note = _figure(config, commands, servo, runs, out_dir / "live.png", robot) \
+        if config.figure else "figure disabled"
     data = {"foreco_version": __version__, "config": dataclasses.asdict(config),
             "seed": config.seed, "servo": dataclasses.asdict(servo), "n_commands": len(commands),
             "ideal": "controller commands through the same servo model over a perfect link",
@@ -176,9 +185,10 @@ def write_live_report(config, commands, servo, runs, out_dir: Path, log=print,
              f"127.0.0.1. FoReCo: `{runs[1]['forecaster'] if len(runs) > 1 else '-'}`, policy "
              f"`{runs[1]['policy'] if len(runs) > 1 else '-'}`; without FoReCo: Hold. "
              "RMSE robot: the robot's recorded joint states against the controller's commands "
-             "run through the same servo over a perfect link (end effector, mm); RMSE commands: "
-             "executed against sent commands. Added: from each tick's due time (slot send time "
-             "+ deadline) to the robot's receipt of the executed command.", ""] \
+             "run through the same servo over a perfect link (end effector, mm, by the "
+             f"kinematics of `{arm}`); RMSE commands: executed against sent commands. Added: "
+             "from each tick's due time (slot send time + deadline) to the robot's receipt of "
+             "the executed command.", ""] \
         + [f"- {n}" for n in notes] + ([""] if notes else []) + _table(runs) + [""]
     lines.append(f"![trajectories](live.png)" if not note else f"_{note}_")
     lines += ["", "Full config, per-run telemetry and link counts: `live.json`; joint states: "
