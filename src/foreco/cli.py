@@ -25,6 +25,10 @@ def _demo(args: argparse.Namespace) -> int:
             controlled=dataclasses.replace(config.controlled, seed=args.seed))
     if args.output_dir:
         config = dataclasses.replace(config, output_dir=args.output_dir)
+    if args.data:
+        config = dataclasses.replace(config, recording=args.data)
+    if args.robot:
+        config = dataclasses.replace(config, robot=args.robot)
     run_demo(config, show_progress=not args.no_progress)
     return 0
 
@@ -202,7 +206,8 @@ def _sweep(args: argparse.Namespace) -> int:
         return 0
     spec = load_toml_config(sweep.SweepSpec, args.config) if args.config else sweep.SweepSpec()
     overrides = {"test_trajectory": args.test_data, "train_trajectory": args.train_data,
-                 "period_s": None if args.period_ms is None else args.period_ms / 1e3}
+                 "period_s": None if args.period_ms is None else args.period_ms / 1e3,
+                 "robot": args.robot}
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
         spec = dataclasses.replace(spec, **overrides)
@@ -281,19 +286,27 @@ def _controller(args: argparse.Namespace) -> int:
     from foreco.runtime.protocol import load_key
 
     key = load_key(args.key_file) if args.key_file else None
-    replay = load_replay(args.source, _period_arg(args), args.pauses)
+    robot = None
+    if args.robot:
+        from foreco.robot import load_robot
+
+        robot = load_robot(args.robot)
+    replay = load_replay(args.source, _period_arg(args), args.pauses, robot=robot)
     period = replay.period_s
     forecaster = None
-    if args.forecast_steps:
-        from foreco.experiments.datasets import check_model_period
-        from foreco.forecast.base import load_forecaster
+    if args.forecast_steps and not args.model_file:
+        raise ValueError("'--forecast-steps' needs '--model-file'")
+    if args.model_file:  # checked against the send period even when it forecasts nothing
+        from foreco.forecast import check_model_period, load_forecaster
 
-        if not args.model_file:
-            raise ValueError("'--forecast-steps' needs '--model-file'")
         forecaster = load_forecaster(args.model_file)
-        note = check_model_period(forecaster, period, f"model file {args.model_file!r}")
+        note = check_model_period(forecaster, period, f"model file {args.model_file!r}",
+                                  against="the controller's period")
         if note:
             print(f"controller: note: {note}", flush=True)
+        if not args.forecast_steps:
+            print("controller: note: '--model-file' without '--forecast-steps' piggybacks no "
+                  "forecasts", flush=True)
     n = None if args.duration is None else max(1, int(round(args.duration / period)))
     commands = replay.window(args.start, n)
     print(f"controller: {replay.note}; sending commands {args.start}.."
@@ -399,7 +412,7 @@ def _live(args: argparse.Namespace) -> int:
                         policy=json.loads(args.policy) if args.policy else None,
                         output_dir=args.output_dir, figure=not args.no_figure,
                         transport=args.transport, period_s=_period_arg(args),
-                        pauses=args.pauses)
+                        pauses=args.pauses, robot=args.robot)
     run_live(config)
     return 0
 
@@ -432,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--config", type=Path, help="TOML file overriding DemoConfig fields")
     demo.add_argument("--quick", action="store_true", help="small preset (seconds, for smoke tests)")
     demo.add_argument("--seed", type=int, help="seed for data, origins and runs")
+    demo.add_argument("--data", help="run the paper's experiment on this recording (file or "
+                                     "LeRobot folder) instead of the synthetic operators")
+    demo.add_argument("--robot", help="niryo_one | piper | PATH.urdf (with --data)")
     demo.add_argument("--output-dir", help="where results/<timestamp>/ goes (default: results)")
     demo.add_argument("--no-progress", action="store_true", help="hide progress bars")
     demo.set_defaults(func=_demo)
@@ -574,6 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
                                             "sweep.train_trajectory")
     sweep.add_argument("--period-ms", type=float, help="resample the recordings to this "
                                                        "period (default: the data's own)")
+    sweep.add_argument("--robot", help="niryo_one (default) | piper | PATH.urdf: the arm the "
+                                       "recordings drive (joint map, kinematics, limits)")
     sweep.set_defaults(func=_sweep)
     sweep_sub = sweep.add_subparsers(dest="sweep_command")
     sweep_report = sweep_sub.add_parser("report", help="redraw figure and report.md from the "
@@ -596,8 +614,12 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument("--pauses", default="split", choices=("split", "hold"),
                      help="a recording's pauses: split into segments (default) or filled with "
                           "the held pose")
+    ctl.add_argument("--robot", help="niryo_one | piper | PATH.urdf: map the recording into this "
+                                     "arm's joints (its joint map) before sending (default: "
+                                     "send the recording's columns as they are)")
     ctl.add_argument("--key-file", help="HMAC key file (authenticate every command)")
-    ctl.add_argument("--model-file", help="forecaster for piggybacked forecasts")
+    ctl.add_argument("--model-file", help="forecaster for piggybacked forecasts (refused if "
+                                          "trained at another period than the one sent)")
     ctl.add_argument("--forecast-steps", type=int, default=0, help="piggybacked steps k")
     _add_transport_args(ctl)
     ctl.set_defaults(func=_controller)
@@ -679,6 +701,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a recording's pauses: split into segments replayed in order with "
                            "1 s held at each join (default), or filled with the held pose")
     live.add_argument("--model-file", help="FoReCo model (default: VAR(5) on the experienced operator)")
+    live.add_argument("--robot", default="niryo_one",
+                      help="the arm: niryo_one (default) | piper | PATH.urdf; its joint map maps "
+                           "the recording, its kinematics score the runs, its URDF limits "
+                           "widened to the recording bound the agent")
     live.add_argument("--policy", help="FoReCo policy switches as JSON")
     live.add_argument("--output-dir", default="results/live")
     live.add_argument("--no-figure", action="store_true")
