@@ -164,6 +164,10 @@ def _train(args: argparse.Namespace) -> int:
             segments = [resample(s, period_s) for s in segments]
     else:
         segments = load_recording(args.data, period_s=period_s, pauses=args.pauses)
+    if args.robot:          # the model then works in the robot's joints, as the agent does
+        from foreco.robot import load_robot
+
+        segments = load_robot(args.robot).map_recording(segments)
     print(f"data: {describe_recording(segments)}")
     if not 0.0 < args.alpha <= 1.0:
         raise ValueError(f"'--alpha' must be in (0, 1], got {args.alpha!r}")
@@ -542,6 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "synthetic:PROFILE[:N[:SEED]]; every segment is used")
     train.add_argument("--model", default="var", help="registered forecaster name (var)")
     train.add_argument("--lags", type=int, default=20, help="history length R (20)")
+    train.add_argument("--robot", help="map the recording onto this robot's joints first "
+                                         "(niryo_one | piper | PATH.urdf; default: as recorded)")
     train.add_argument("--alpha", type=float, default=1.0,
                        help="train on the first segments holding this fraction of the "
                             "commands (split by segment; one segment: inside it; 1.0 = all)")

@@ -169,7 +169,9 @@ class QualityReport:
         lines += [
             f"  gaps             {self.n_gaps}"
             + (f" (longest {self.longest_gap_s:.3g} s, total {self.total_gap_s:.3g} s)"
-               if self.n_gaps else ""),
+               if self.n_gaps else "")
+            + (" (the joins between segments; a gap of one period is a new episode, not a "
+               "pause)" if self.n_segments > 1 and self.n_gaps else ""),
             f"  duplicates       {self.n_duplicates} ({100 * self.duplicate_fraction:.1f} %), "
             f"longest run {self.longest_duplicate_run} ({self.longest_duplicate_run * self.period_s:.3g} s)",
         ]

@@ -207,7 +207,8 @@ def plot_gains(scores: list[dict[str, Any]], path: Path, caption: str = "",
                color=_colour(row["policy"], names),
                label=row["policy"] + ("" if row["eligible"] else " (not eligible)"))
     ax.axhline(1.0, color=_COLOURS["hold"], lw=1.2, ls="--", label="hold = 1")
-    ax.set_xticks(np.arange(len(scenarios)), scenarios, fontsize=7, rotation=15)
+    ax.set_xticks(np.arange(len(scenarios)), [t.replace(", ", "\n") for t in scenarios],
+                  fontsize=7)
     ax.set_yscale("log")
     ax.set_ylabel("mean RMSE / Hold's")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7)
