@@ -249,6 +249,11 @@ class LimitClamp:
         step = acceleration * self.period_s  # the most the speed may change in one slot
         self._arrays = (lower, upper, velocity, step, step * self.period_s)
 
+    @property
+    def brake_step(self) -> np.ndarray:
+        """``u = a T^2`` per joint, the argument :func:`brake_speed` takes."""
+        return self._arrays[4]
+
     def __call__(self, proposal: np.ndarray, last: np.ndarray, before: np.ndarray) -> np.ndarray:
         """The allowed command nearest to ``proposal`` (per joint).
 

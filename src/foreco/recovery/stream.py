@@ -34,6 +34,7 @@ import numpy as np
 from foreco.forecast.base import Forecaster
 from foreco.forecast.simple import Hold
 from foreco.recovery.compiled import lag_sum_step, linear_form
+from foreco.recovery.limits import brake_speed
 from foreco.recovery.policy import LimitClamp, RecoveryPolicy, RejoinPlanner
 
 
@@ -120,6 +121,7 @@ class RecoveryStream:
         self._rejoining = False
         self._diverged = False  # fade's guard rejected this burst's forecast chain
         self._last_real: tuple[int, np.ndarray] | None = None
+        self._target_velocity: np.ndarray | None = None  # the operator's, this slot (if known)
         self._piggy_seq = -1
         self._piggy: np.ndarray | None = None
         self._piggy_used = -1  # the last slot that executed a piggybacked forecast
@@ -200,6 +202,8 @@ class RecoveryStream:
             history = command
             own_motion = own_motion and q is command
         if self._clamp is not None:
+            if command is not None and status is Status.ON_TIME and not own_motion:
+                q = self._catch_up(command)         # back to the operator after a miss
             limited = self._clamp(q, self._executed[0], self._executed[1])
             if own_motion:  # the operator's own motion: executed as sent, reported
                 if not self._clamp.allows(q, self._executed[0], self._executed[1]):
@@ -212,12 +216,32 @@ class RecoveryStream:
         self._record(q, history, status, verbatim=command is not None and q is command)
         return q, status
 
+    def _catch_up(self, command: np.ndarray) -> np.ndarray:
+        """The slot that closes the gap to ``command`` as fast as the limits allow without
+        overshooting it (the limits without rejoin, when the real commands resume away from
+        the executed pose).
+
+        In the frame of the operator's motion (velocity ``v_c``, zero when the command before
+        was missed) the error ``e = x - c`` closes at the braking speed of the acceleration
+        limit (:func:`~foreco.recovery.limits.brake_speed`, the exact slot-by-slot bound), so
+        it reaches 0 and stays there instead of swinging past the command as a plain projection
+        onto the limits does. ``command`` itself (the same object) once the gap is closed.
+        """
+        period = self.period_s
+        v_c = np.zeros_like(command) if self._target_velocity is None else self._target_velocity
+        last = self._executed[0]
+        error = last - (command - v_c * period)
+        close = brake_speed(np.abs(error), self._clamp.brake_step, period)
+        proposal = last + (v_c - np.sign(error) * close) * period
+        return command if np.allclose(proposal, command, rtol=0.0, atol=1e-12) else proposal
+
     def _on_time(self, command: np.ndarray) -> tuple[np.ndarray, Status]:
         resumed = self.counters.current_burst > 0
         self._diverged = False
         if self.forecaster.online and self._count >= self._lags:
             self.forecaster.observe(self._window(), command)
         target_velocity = self._real_velocity(command)
+        self._target_velocity = target_velocity
         self._last_real = (self._count, command)
         if self._planner is None:
             return command, Status.ON_TIME
