@@ -458,8 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="your own recording: split by segment, train every "
                                          "forecaster, controlled bursts and 802.11 levels, "
-                                         "report, recommended model file",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                         "report, recommended model file")
     ev.add_argument("data", help="recording: a file (.csv, Niryo log, .npz, .parquet) or a "
                                  "LeRobot v3.0 dataset folder")
     ev.add_argument("--period-ms", type=float, help="resample every segment to this period "
@@ -471,11 +470,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--alpha", type=float, help="share of commands (whole segments) that "
                                                 "trains (0.8)")
     ev.add_argument("--config", type=Path, help="TOML file setting EvaluateConfig fields")
-    ev.add_argument("--quick", action="store_true", help="small preset (about a minute)")
+    ev.add_argument("--quick", action="store_true",
+                    help="small preset (seconds; a first look, not a deployment decision)")
     ev.add_argument("--sweep", action="store_true", help="also run the interference sweep "
                                                          "on the test segments")
-    ev.add_argument("--seed", type=int)
-    ev.add_argument("--output-dir", help="where evaluate-<timestamp>/ goes (results)")
+    ev.add_argument("--seed", type=int, help="seed of the runs, origins and delay draws (0)")
+    ev.add_argument("--output-dir", help="where evaluate-<timestamp>/ goes (default: results)")
     ev.add_argument("--no-progress", action="store_true", help="hide progress bars")
     ev.set_defaults(func=_evaluate)
 

@@ -48,7 +48,8 @@ def test_import_lerobot_writes_every_episode(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "read 3 episode(s)" in printed and "in deg (range: max |joint value|" in printed
     assert "gripper gripper.pos" in printed
-    assert f"wrote 3 segments, 66 commands at 66.67 ms, 4.4 s of motion to {out_path}" in printed
+    assert "wrote 3 segments, 66 commands at 66.67 ms, 4.4 s of motion; units deg inferred" \
+        in printed and f"to {out_path}" in printed
     back, source = load_recording(out_path), load_lerobot(folder)
     assert [len(s) for s in back] == [40, 1, 25]
     for got, want in zip(back, source):

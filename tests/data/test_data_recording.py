@@ -93,3 +93,14 @@ def test_as_segments_rejects_what_is_not_a_recording():
         as_segments([np.zeros((3, 2))], "y")
     with pytest.raises(DataError):
         as_segments([], "y")
+
+
+def test_describe_says_when_segments_were_resampled_on_their_stamps(tmp_path):
+    times = [0.0, 0.05, 0.10, 0.30, 0.35, 0.40, 0.45]      # one 0.2 s interval, off the grid
+    rows = "\n".join(f"{t:.2f},{k * 0.01:.3f}" for k, t in enumerate(times))
+    path = tmp_path / "log.csv"
+    path.write_text("time,j1\n" + rows + "\n")
+    segments = load_recording(path)
+    text = describe_recording(segments)
+    assert "1 of 1 segment(s) resampled on their time stamps (1 intervals off" in text
+    assert "7 rows -> 10 commands" in text

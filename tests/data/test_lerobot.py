@@ -121,7 +121,9 @@ def test_a_short_episode_is_kept(tmp_path):
 
 def test_load_recording_reads_a_folder_and_resamples_on_request(folder):
     segments = load_recording(folder)
-    assert describe_recording(segments) == "4 segments, 155 commands at 66.67 ms, 10.3 s of motion"
+    assert describe_recording(segments) == ("4 segments, 155 commands at 66.67 ms, 10.3 s of "
+                                            "motion; units deg inferred from the values' range "
+                                            "(give them explicitly if that is wrong)")
     fast = load_recording(folder, period_s=0.02, joints=["joint_1.pos"])
     assert all(s.period_s == 0.02 and s.n_joints == 1 for s in fast)
     assert len(fast) == 4 and len(fast[0]) == 131       # 0 .. 2.6 s (39 periods of 1/15 s)

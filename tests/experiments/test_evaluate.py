@@ -88,10 +88,20 @@ def test_evaluate_uses_every_segment_at_the_data_period_and_writes_a_usable_mode
     assert summary["recording"]["period_s"] == pytest.approx(0.15)
     assert summary["train"]["n_segments"] + summary["test"]["n_segments"] == 6
     assert summary["train"]["n_commands"] + summary["test"]["n_commands"] == 860
-    # the recommendation is never worse than Hold in any scenario
+    # the scores follow the rule the report states, and the recommendation is their argmin
     rec = results["recommended"]
-    row = next(r for r in results["scores"] if r["policy"] == rec)
-    assert row["worst /hold"] <= 1.0 + 1e-9
+    scores = results["scores"]
+    hold = next(r for r in scores if r["policy"] == "hold")
+    for row in scores:
+        ratios = [v for k, v in row.items() if k.endswith(" /hold")
+                  and k not in ("geomean /hold", "worst /hold")]
+        assert len(ratios) == 3 + 2                 # K = 5, 10, 25 and two 802.11 levels
+        assert row["worst /hold"] == pytest.approx(max(ratios))
+        assert row["eligible"] == (max(ratios) <= 1 + 1e-9
+                                   and row["violations"] <= hold["violations"])
+    eligible = [r for r in scores if r["eligible"] and r["policy"] != "hold"]
+    expected = min(eligible, key=lambda r: r["geomean /hold"])["policy"] if eligible else "hold"
+    assert rec == expected
     model = load_forecaster(report.parent / "model.npz")
     assert model.period_s_ == pytest.approx(0.15)
     assert rec.split("+")[0] == model.name
@@ -169,3 +179,27 @@ def test_demo_runs_the_paper_experiment_on_a_recording(tmp_path):
     results = json.loads((report.parent / "results.json").read_text())
     rows = results["controlled"]["rows"]
     assert rows and all(r["n_commands"] <= 500 for r in rows)     # inside one segment
+
+
+def test_the_agent_config_it_writes_runs_the_recommendation_within_the_data_limits(tmp_path):
+    from foreco.data.recording import load_recording
+    from foreco.experiments.evaluate import run_evaluate
+    from foreco.runtime.agent_config import load_agent_config, prepare_agent
+
+    # joint 2 moved up by 1 rad: far beyond the Niryo One's URDF upper limit (0.628 rad)
+    config = _small(tmp_path)
+    lines = Path(config.data).read_text().splitlines()
+    rows = [lines[0]] + [",".join(f"{float(v) + (1.0 if k == 2 else 0.0):.9f}"
+                                  for k, v in enumerate(line.split(","))) for line in lines[1:]]
+    Path(config.data).write_text("\n".join(rows) + "\n")
+    report = run_evaluate(config, show_progress=False, out=open("/dev/null", "w"))
+    agent = load_agent_config(report.parent / "agent.toml")
+    assert agent.period_s == pytest.approx(0.15) and agent.limits_robot == "niryo_one"
+    setup = prepare_agent(agent)
+    results = json.loads((report.parent / "results.json").read_text())
+    assert setup.forecaster.name == results["recommended"].split("+")[0].split("@")[0]
+    lower, upper = setup.decoder.limits
+    # every command of the recording is inside the bounds the agent's decoder applies
+    q = np.vstack([s.q for s in load_recording(config.data)])
+    assert q[:, 1].max() > 0.628 + 0.3               # outside the URDF's range, yet inside:
+    assert np.all(q >= np.asarray(lower) - 1e-12) and np.all(q <= np.asarray(upper) + 1e-12)

@@ -205,5 +205,7 @@ def clamp_warnings(envelope: MotionEnvelope, lower: Any = None, upper: Any = Non
                 warnings.append(f"{name}: the operator reaches {peak[j]:.4g} {unit} (p99 "
                                 f"{p99[j]:.4g}), above the {kind} limit {limits[j]:.4g} {unit} "
                                 f"in {count} of {total} steps: the limit would clamp the "
-                                "operator's own commands")
+                                "operator's own commands (foreco's policies never do: they "
+                                "widen it to the recording, JointLimits.for_data; check that "
+                                "the arm itself can follow)")
     return warnings

@@ -41,7 +41,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from foreco.data._show import show
 from foreco.data.envelope import MotionEnvelope, _per_joint, clamp_warnings, motion_envelope
-from foreco.data.recording import recording_summary
+from foreco.data.recording import as_segments, recording_summary
 from foreco.data.synthetic import NIRYO_ONE_JOINT_NAMES, NIRYO_ONE_LIMITS
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError, DataError
@@ -170,8 +170,9 @@ class QualityReport:
             f"  gaps             {self.n_gaps}"
             + (f" (longest {self.longest_gap_s:.3g} s, total {self.total_gap_s:.3g} s)"
                if self.n_gaps else "")
-            + (" (the joins between segments; a gap of one period is a new episode, not a "
-               "pause)" if self.n_segments > 1 and self.n_gaps else ""),
+            + (" (the joins between episodes, one period apart: not pauses)"
+               if self.n_segments > 1 and self.n_gaps
+               and self.longest_gap_s <= 1.5 * self.period_s else ""),
             f"  duplicates       {self.n_duplicates} ({100 * self.duplicate_fraction:.1f} %), "
             f"longest run {self.longest_duplicate_run} ({self.longest_duplicate_run * self.period_s:.3g} s)",
         ]
@@ -302,17 +303,6 @@ def var_from_factor(factor: np.ndarray, lags: int, d: int, max_lags: int
 
 
 # -- the check ------------------------------------------------------------------------------
-def _as_segments(data: Any) -> list[Trajectory]:
-    if isinstance(data, Trajectory):
-        return [data]
-    if isinstance(data, (list, tuple)) and data and all(isinstance(s, Trajectory) for s in data):
-        return list(data)
-    if isinstance(data, (list, tuple)) and not data:
-        raise DataError("'traj_or_segments' is an empty list")
-    raise DataError(f"'traj_or_segments' must be a Trajectory or a list of Trajectory, got "
-                    f"{type(data).__name__}")
-
-
 def _limits(lower: Any, upper: Any, names: Sequence[str]
             ) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
     """Position limits and where they come from: given, the Niryo One's by name, or none."""
@@ -369,7 +359,7 @@ def check_quality(traj_or_segments: Trajectory | Sequence[Trajectory], lower: An
     """
     from foreco.forecast.var import companion_matrix, fit_var_ols
 
-    segments = _as_segments(traj_or_segments)
+    segments = as_segments(traj_or_segments, "traj_or_segments")
     if isinstance(max_lags, bool) or not isinstance(max_lags, (int, np.integer)) or max_lags < 1:
         raise ConfigError(f"'max_lags' must be an int >= 1, got {show(max_lags)}")
     max_lags = int(max_lags)

@@ -212,4 +212,23 @@ def describe_recording(segments: Sequence[Trajectory]) -> str:
             f"{s['motion_s']:.1f} s of motion")
     if not math.isclose(s["span_s"], s["motion_s"], rel_tol=1e-6):
         text += f" over {s['span_s']:.1f} s"
-    return text
+    return text + "".join(f"; {note}" for note in loading_notes(segments))
+
+
+def loading_notes(segments: Sequence[Trajectory]) -> list[str]:
+    """What loading did to the recording that its user should know: segments resampled on
+    their time stamps, units inferred from the values' range."""
+    notes = []
+    resampled = [s for s in segments if s.metadata.get("resampled_on_stamps")]
+    if resampled:
+        rows = sum(int(s.metadata.get("n_source_rows", len(s))) for s in resampled)
+        off = sum(int(s.metadata.get("off_grid_intervals", 0)) for s in resampled)
+        notes.append(f"{len(resampled)} of {len(segments)} segment(s) resampled on their time "
+                     f"stamps ({off} intervals off the period's grid; {rows:,} rows -> "
+                     f"{sum(len(s) for s in resampled):,} commands)")
+    inferred = {s.metadata.get("units") for s in segments
+                if s.metadata.get("units_source") == "range"}
+    if inferred:
+        notes.append(f"units {', '.join(sorted(map(str, inferred)))} inferred from the values' "
+                     f"range (give them explicitly if that is wrong)")
+    return notes

@@ -39,7 +39,7 @@ from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.experiments.metrics import joint_rmse_rad, max_deviation_mm, rmse_mm
 from foreco.experiments.progress import progress_bar
-from foreco.experiments.variants import Variant, as_variant
+from foreco.experiments.variants import Variant, as_variant, path_violations
 from foreco.forecast.base import Forecaster
 from foreco.recovery.policy import JointLimits
 from foreco.recovery.stream import Status
@@ -238,17 +238,6 @@ def _history(q: np.ndarray, start: int) -> np.ndarray:
     return np.vstack([np.repeat(first, 2 - len(rows), axis=0), rows])
 
 
-def _violations(path: np.ndarray, limits: JointLimits, period_s: float,
-                tol: float = 1e-9) -> int:
-    """Slots of ``path[2:]`` outside the position, velocity or acceleration limits (finite
-    differences at the period, from the two executed commands ``path[:2]`` before them)."""
-    lower, upper, vmax, amax = limits.arrays()
-    bad = np.any((path[2:] < lower - tol) | (path[2:] > upper + tol), axis=1)
-    bad |= np.any(np.abs(np.diff(path, axis=0))[1:] > vmax * period_s + tol, axis=1)
-    bad |= np.any(np.abs(np.diff(path, 2, axis=0)) > amax * period_s ** 2 + tol, axis=1)
-    return int(np.count_nonzero(bad))
-
-
 def run_controlled(test: Trajectory | Sequence[Trajectory],
                    policies: dict[str, Forecaster | Variant],
                    forward_kinematics: Any,
@@ -309,7 +298,7 @@ def run_controlled(test: Trajectory | Sequence[Trajectory],
                 "hold": result.count(Status.HOLD),
                 "stopped": result.count(Status.STOPPED),
                 "rejoin": result.count(Status.REJOIN),
-                "violations": _violations(path, limits, period),
+                "violations": path_violations(path, limits, period),
                 "peak_accel": float(accel),
             })
     return ControlledResult(config, rows, plans, notes, period, len(segments))

@@ -73,6 +73,8 @@ class EvaluateConfig:
     seed: int = 0
     output_dir: str = "results"
     figures: bool = True
+    #: set by the quick preset: the report says its recommendation rests on a small sample
+    quick: bool = False
     sweep: bool = False
     #: also run VAR trained on the synthetic experienced operator (at the data's period) on the
     #: test segments, as ``var@synthetic``: what the built-in data is worth for this operator
@@ -121,11 +123,12 @@ class EvaluateConfig:
 
 
 def quick_config(base: EvaluateConfig) -> EvaluateConfig:
-    """A preset of about a minute: fewer lags, runs, origins and levels."""
+    """A preset of seconds: fewer lags, runs and origins, the mildest and the worst 802.11
+    level only; for a first look, not for a deployment decision (the report says so)."""
+    levels = tuple(dict.fromkeys((min(base.wifi_p_if), max(base.wifi_p_if))))
     return dataclasses.replace(
         base, models=tuple(m for m in base.models if m != "es"), lags=(2, 5, 10),
-        n_origins=400, runs=8, wifi_p_if=base.wifi_p_if[1:2] or base.wifi_p_if,
-        wifi_repetitions=3)
+        n_origins=400, runs=8, wifi_p_if=levels, wifi_repetitions=3, quick=True)
 
 
 # -- stages ---------------------------------------------------------------------------------
@@ -261,6 +264,19 @@ def _fit_all(labels: Sequence[str], train: list[Any], best: dict[str, int], robo
         name, best.get(name, default)).fit(train), robot, options)
 
 
+def _fit_notes(variants: dict[str, Any]) -> list[str]:
+    """What each distinct fitted model left out of the training segments (fit_summary_)."""
+    out, seen = [], set()
+    for label, variant in variants.items():
+        model = variant.forecaster
+        summary = getattr(model, "fit_summary_", None)
+        if id(model) in seen or summary is None or not (summary.left_out or summary.note):
+            continue
+        seen.add(id(model))
+        out.append(f"fit of {model!r}: {summary.describe()}")
+    return out
+
+
 def run_evaluate(config: EvaluateConfig, show_progress: bool = True, out=None) -> Path:
     """Run every stage (module docstring) and return the path of ``report.md``."""
     from foreco.data.recording import describe_recording, load_recording, recording_summary, \
@@ -297,12 +313,16 @@ def run_evaluate(config: EvaluateConfig, show_progress: bool = True, out=None) -
     best = dict(validation.best_lags)
     test_cfg = dataclasses.replace(acc_cfg, model_lags={m: (r,) for m, r in best.items()})
     accuracy = run_accuracy(train, test, fk, test_cfg, show_progress)
+    # chosen on the validation segments, like R: the test segments only score
     best_model = min((m for m in models if m != "hold"),
-                     key=lambda m: float(accuracy.best_curve(m).mean()), default="var")
+                     key=lambda m: float(validation.best_curve(m).mean()), default="var")
+    notes += [f"accuracy (validation): {n}" for n in getattr(validation, "notes", ())]
+    notes += [f"accuracy (test): {n}" for n in getattr(accuracy, "notes", ())]
     limits = JointLimits.for_data(robot, segments)
     options = {"limits": limits.to_mapping()} if hasattr(limits, "to_mapping") else None
     labels = variant_labels(models, best_model)
     variants = _fit_all(labels, train, best, robot, options)
+    notes += _fit_notes(variants)
     synthetic = _synthetic_baseline(config, robot, test, fk, best.get("var", 5), show_progress)
     if synthetic is not None:
         variants[SYNTHETIC_LABEL], synthetic_accuracy, note = synthetic
@@ -323,7 +343,7 @@ def run_evaluate(config: EvaluateConfig, show_progress: bool = True, out=None) -
     meta = provenance(config)
     elapsed = time.perf_counter() - started
     report = write_outputs(run_dir, evaluation, variants, test, fk, meta, elapsed,
-                           controlled, show_progress)
+                           controlled, limits)
     if config.sweep:
         folder = run_full_sweep(config, run_dir / "sweep", recommended, variants,
                                 show_progress, out)

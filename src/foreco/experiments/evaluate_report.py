@@ -51,7 +51,40 @@ def _scenario_tables(evaluation: Any) -> tuple[list[dict[str, Any]], list[dict[s
     return ctl_rows, wifi_rows
 
 
-def _recommendation_text(evaluation: Any, policy_json: dict[str, Any], model_file: str) -> str:
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return json.dumps(str(value))                   # a TOML basic string is a JSON string
+
+
+def _toml_tables(name: str, table: dict[str, Any]) -> list[str]:
+    """``[name]`` with its plain values, then its sub-tables (enough for the agent's config)."""
+    lines = [f"[{name}]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()
+              if v is not None and not isinstance(v, dict)]
+    for key, value in table.items():
+        if isinstance(value, dict):
+            lines += [""] + _toml_tables(f"{name}.{key}", value)
+    return lines
+
+
+def agent_toml(model_file: Path, period_s: float, robot: str, policy_json: dict[str, Any],
+               limits: Any) -> str:
+    """The ``[agent]`` table that runs the recommendation: model, period, policy, and the
+    robot and data-derived limits the decoder and the policy bound commands by."""
+    agent = {"model_file": str(model_file.resolve()), "period_s": float(period_s),
+             "limits_robot": robot, "limits": limits.to_mapping(),
+             "policy": policy_json or None}
+    return "\n".join(["# written by foreco evaluate: foreco agent --config THIS_FILE ..."]
+                      + _toml_tables("agent", agent)) + "\n"
+
+
+def _recommendation_text(evaluation: Any, policy_json: dict[str, Any], model_file: str,
+                         agent_file: str) -> str:
     rec = evaluation.recommended
     row = next(r for r in evaluation.scores if r["policy"] == rec)
     hold_violations = next(r["violations"] for r in evaluation.scores if r["policy"] == "hold")
@@ -81,9 +114,20 @@ def _recommendation_text(evaluation: Any, policy_json: dict[str, Any], model_fil
         lines.append(f"\nLowest error overall: `{best['policy']}` (geometric mean "
                      f"{best['geomean /hold']:.3f} of Hold's), not recommended because "
                      f"{' and '.join(why)}.")
-    policy_arg = json.dumps(policy_json)
-    lines.append(f"\nRun it: `foreco agent --model-file {model_file}"
-                 + (f" --policy '{policy_arg}'" if policy_json else "") + "`\n")
+    lines.append(f"\nRun it: `foreco agent --config {agent_file} --listen HOST:PORT --robot "
+                 f"HOST:PORT` ({Path(agent_file).name} holds the model file {model_file}, its "
+                 f"period, the policy and the limits taken from this recording).")
+    if "piggyback" in policy_json:
+        lines.append("The policy uses piggybacked forecasts: the controller must send them, "
+                     f"`foreco controller --model-file {model_file} --forecast-steps "
+                     f"{policy_json['piggyback'].get('steps', 10)} ...`; without them the "
+                     "agent behaves as the same model without piggyback.")
+    if evaluation.config.quick:
+        lines.append("\n**Quick preset**: few runs, origins and 802.11 levels. A first look, "
+                     "not a deployment decision: run without `--quick` before using it.")
+    lines.append("\nThe recommendation and its gains are measured on the same test runs that "
+                 "chose it among the variants, so the gains are slightly optimistic; R and the "
+                 "most accurate forecaster were chosen on the validation segments.\n")
     return "\n".join(lines)
 
 
@@ -116,7 +160,7 @@ def _figures(run_dir: Path, evaluation: Any, caption: str, period_s: float) -> d
 
 def write_outputs(run_dir: Path, evaluation: Any, variants: dict[str, Any], test: list[Any],
                   forward_kinematics: Callable[[np.ndarray], np.ndarray], meta: dict[str, Any],
-                  elapsed: float, controlled: Any, show_progress: bool) -> Path:
+                  elapsed: float, controlled: Any, limits: Any) -> Path:
     """Write the model file, figures, results.json and report.md; return the report path."""
     import importlib.util
 
@@ -125,6 +169,8 @@ def write_outputs(run_dir: Path, evaluation: Any, variants: dict[str, Any], test
     model_path = variant.forecaster.save(run_dir / "model.npz")
     policy_json = _policy_json(variant)
     atomic_write_text(run_dir / "policy.json", json.dumps(policy_json, indent=1))
+    agent_file = atomic_write_text(run_dir / "agent.toml", agent_toml(
+        model_path, test[0].period_s, evaluation.config.robot, policy_json, limits))
     caption = (f"foreco {meta['foreco_version']}, seed {evaluation.config.seed}, "
                f"config {meta['config_hash']}")
     if evaluation.config.figures and importlib.util.find_spec("matplotlib") is not None:
@@ -143,13 +189,13 @@ def write_outputs(run_dir: Path, evaluation: Any, variants: dict[str, Any], test
                "policy": policy_json, "model_file": model_path.name}
     atomic_write_text(run_dir / "results.json", json.dumps(payload, indent=1, default=str))
     text = _report(evaluation, meta, elapsed, ctl_rows, wifi_rows, test, policy_json,
-                   str(model_path))
+                   str(model_path), str(agent_file))
     return atomic_write_text(run_dir / "report.md", text)
 
 
 def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: list,
             wifi_rows: list, test: list[Any], policy_json: dict[str, Any],
-            model_file: str) -> str:
+            model_file: str, agent_file: str) -> str:
     c, s = evaluation.config, evaluation.summary
     fig = evaluation.figures
     parts = [
@@ -158,7 +204,7 @@ def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: lis
         f"{meta['python']} · config hash `{meta['config_hash']}` · seed {c.seed} · "
         f"{meta['created_utc']} · {elapsed:.1f} s\n",
         "## Recommendation\n",
-        _recommendation_text(evaluation, policy_json, model_file),
+        _recommendation_text(evaluation, policy_json, model_file, agent_file),
         "## Data\n",
         f"`{c.data}`: {s['text']}. Split by segment: training {s['train']['n_segments']} "
         f"segments ({s['train']['n_commands']:,} commands; R chosen on the last "
@@ -189,8 +235,11 @@ def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: lis
         parts.append(f"\n![accuracy]({fig['accuracy']})\n")
     parts += [
         "## Controlled bursts (test segments)\n",
-        f"{c.runs} runs per K, {c.bursts_per_run} bursts of exactly K consecutive lost commands "
-        f"per run, at the data's period; every policy sees the same runs.\n",
+        f"{c.runs} runs per K, up to {c.bursts_per_run} bursts of exactly K consecutive lost "
+        f"commands per run (fewer where a segment has no room: see the notes), at the data's "
+        f"period; every policy sees the same runs. Violations: slots whose executed command "
+        f"breaks the position, velocity or acceleration limits (the robot's URDF limits "
+        f"widened to this recording's envelope), as finite differences at the period.\n",
         markdown_table(ctl_rows, digits=3),
     ]
     if "controlled" in fig:
@@ -204,13 +253,16 @@ def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: lis
         markdown_table(wifi_rows, digits=3),
         "## Every variant against Hold\n",
         "Ratio of mean RMSE to Hold's per scenario (below 1 is better than the stock robot); "
-        "eligible = never above 1 and no more limit violations than Hold.\n",
+        "eligible = never above 1 and no more limit violations than Hold (controlled runs and "
+        "802.11 draws together).\n",
         markdown_table(evaluation.scores, digits=3),
     ]
     if "gains" in fig:
         parts.append(f"\n![gains]({fig['gains']})\n")
     parts += ["## This operator and the synthetic ones\n",
-              "Movement statistics at this recording's period (foreco.data.operator_stats).\n",
+              "Movement statistics at this recording's period (definitions and units in "
+              "`foreco.data.operator_stats`: speeds rad/s, accelerations rad/s^2, pauses s; "
+              "`nan`: not defined, e.g. no gap between segments in a one-segment stream).\n",
               _operator_table(evaluation, test),
               "## Config\n", "```json", json.dumps(meta["config"], indent=2, default=str),
               "```\n"]

@@ -114,8 +114,14 @@ def limit_violations(executed: np.ndarray, start: np.ndarray, policy_limits: Any
                      period_s: float, tol: float = 1e-9) -> int:
     """Slots whose command breaks a joint position, velocity or acceleration limit (finite
     differences at the command period, the arm resting at ``start`` before slot 0)."""
+    return path_violations(np.vstack([start, start, executed]), policy_limits, period_s, tol)
+
+
+def path_violations(path: np.ndarray, policy_limits: Any, period_s: float,
+                    tol: float = 1e-9) -> int:
+    """Slots of ``path[2:]`` outside the position, velocity or acceleration limits (finite
+    differences at the period, from the two commands ``path[:2]`` before them)."""
     lower, upper, vmax, amax = policy_limits.arrays()
-    path = np.vstack([start, start, executed])
     bad = np.any((path[2:] < lower - tol) | (path[2:] > upper + tol), axis=1)
     bad |= np.any(np.abs(np.diff(path, axis=0))[1:] > vmax * period_s + tol, axis=1)
     bad |= np.any(np.abs(np.diff(path, 2, axis=0)) > amax * period_s ** 2 + tol, axis=1)

@@ -191,8 +191,9 @@ def scenario_link(config: LiveConfig, name: str) -> LinkConfig:
         count = burst_count_for(n, k, config.n_bursts, config.min_gap, config.min_gap)
         if count < 1:
             raise ConfigError(f"scenario {name!r}: {config.duration_s} s ({n} commands) is too "
-                              f"short for a burst of {k} losses plus {config.min_gap} commands "
-                              f"of margin and gap")
+                              f"short for a burst of {k} losses with {config.min_gap} commands "
+                              f"before it and {config.min_gap} after it "
+                              f"({k + 2 * config.min_gap} commands)")
         return LinkConfig(mode="bursts", burst_len=k, n_bursts=count, min_gap=config.min_gap,
                           margin=config.min_gap, **common)
     if kind == "jammer":
