@@ -146,13 +146,20 @@ def _operator_table(evaluation: Any, test: list[Any]) -> str:
     return markdown_table(table, digits=3)
 
 
+def _shown(evaluation: Any, top: int = 7) -> list[dict[str, Any]]:
+    """The controlled rows of Hold and the ``top`` best variants (more bars are unreadable)."""
+    best = [r["policy"] for r in evaluation.scores if r["policy"] != "hold"][:top]
+    keep = {"hold", *best}
+    return [r for r in evaluation.controlled if r["policy"] in keep]
+
+
 def _figures(run_dir: Path, evaluation: Any, caption: str, period_s: float) -> dict[str, str]:
     from foreco.experiments import plots
 
     out = {"accuracy": plots.plot_accuracy(evaluation.accuracy, run_dir / "accuracy.png",
                                            caption, period_s=period_s).name,
-           "controlled": plots.plot_controlled(evaluation.controlled,
-                                               run_dir / "controlled.png", caption,
+           "controlled": plots.plot_controlled(_shown(evaluation), run_dir / "controlled.png",
+                                               caption + " - Hold and the 7 best variants",
                                                run_label="per run").name,
            "gains": plots.plot_gains(evaluation.scores, run_dir / "gains.png", caption).name}
     return out
