@@ -29,6 +29,12 @@ def _demo(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, recording=args.data)
     if args.robot:
         config = dataclasses.replace(config, robot=args.robot)
+    if args.period_ms is not None or args.pauses is not None:
+        if not args.data and config.recording is None:
+            raise ValueError("'--period-ms' and '--pauses' apply to a recording: give '--data'")
+        config = dataclasses.replace(
+            config, recording_period_s=None if args.period_ms is None else args.period_ms / 1e3,
+            recording_pauses=args.pauses or config.recording_pauses)
     run_demo(config, show_progress=not args.no_progress)
     return 0
 
@@ -452,6 +458,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--data", help="run the paper's experiment on this recording (file or "
                                      "LeRobot folder) instead of the synthetic operators")
     demo.add_argument("--robot", help="niryo_one | piper | PATH.urdf (with --data)")
+    demo.add_argument("--period-ms", type=float, help="with --data: resample the recording to "
+                                                      "this period (default: its own)")
+    demo.add_argument("--pauses", choices=("split", "hold"),
+                      help="with --data: pauses split the recording (default) or are held")
     demo.add_argument("--output-dir", help="where results/<timestamp>/ goes (default: results)")
     demo.add_argument("--no-progress", action="store_true", help="hide progress bars")
     demo.set_defaults(func=_demo)

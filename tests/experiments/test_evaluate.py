@@ -176,6 +176,9 @@ def test_demo_runs_the_paper_experiment_on_a_recording(tmp_path):
     report = run_demo(config, show_progress=False, out=open("/dev/null", "w"))
     text = report.read_text()
     assert "5 segments, 2,000 commands at 66.7 ms" in text
+    resampled = run_demo(dataclasses.replace(config, recording_period_s=0.1),
+                         show_progress=False, out=open("/dev/null", "w"))
+    assert "5 segments, 1,333 commands at 100 ms" in resampled.read_text()
     results = json.loads((report.parent / "results.json").read_text())
     rows = results["controlled"]["rows"]
     assert rows and all(r["n_commands"] <= 500 for r in rows)     # inside one segment

@@ -48,6 +48,9 @@ class DemoConfig:
     #: a user's recording (file or LeRobot folder) instead of the synthetic operators: split by
     #: segment, the first ``accuracy.alpha`` share trains, the rest tests, at the data's period
     recording: str | None = None
+    #: resample the recording to this period (None: its own); pauses split it or are held
+    recording_period_s: float | None = None
+    recording_pauses: str = "split"
     output_dir: str = "results"
     figures: bool = True
     quick_sweep: bool = True  # the interference sweep's --quick preset, in run_dir/sweep
@@ -56,6 +59,16 @@ class DemoConfig:
         from foreco.forecast.base import registered_forecasters
         from foreco.recovery.policy import parse_variant
 
+        from foreco.data.recording import PAUSE_RULES
+
+        if self.recording_pauses not in PAUSE_RULES:
+            raise ConfigError(f"recording_pauses must be one of {PAUSE_RULES}, got "
+                              f"{self.recording_pauses!r}")
+        if self.recording_period_s is not None and not (
+                isinstance(self.recording_period_s, (int, float))
+                and 0 < self.recording_period_s < float("inf")):
+            raise ConfigError(f"recording_period_s must be a number > 0 (s) or None, got "
+                              f"{self.recording_period_s!r}")
         known = registered_forecasters()
         models = [parse_variant(p)[0] for p in self.policies]
         unknown = [m for m in models if m not in known]
@@ -147,7 +160,9 @@ def _demo_data(config: DemoConfig, robot, show_progress: bool):
                 inexperienced, text)
     from foreco.data.recording import describe_recording, load_recording, split_segments
 
-    segments = robot.map_recording(load_recording(config.recording))
+    segments = robot.map_recording(load_recording(config.recording,
+                                                  period_s=config.recording_period_s,
+                                                  pauses=config.recording_pauses))
     train, test = split_segments(segments, a.alpha)
     text = (f"`{config.recording}`: {describe_recording(segments)}. Split by segment: "
             f"training {describe_recording(train)}; test (accuracy and controlled runs) "
