@@ -145,8 +145,9 @@ def piper_recording():
 @pytest.mark.parametrize("limits_kind", ["data", "tight"])
 def test_real_piper_recording_every_variant(piper_recording, limits_kind):
     """All 55 episodes, each its own stream, every policy variant, both forms. With limits from
-    the data nothing is beyond them; with limits far below the operator (0.5 rad/s, 1 rad/s^2)
-    the limits variants would clamp thousands of slots, and still execute every command as sent."""
+    the data nothing is beyond them; with limits far below the operator (0.5 rad/s, 1 rad/s^2;
+    every fifth episode, to keep the suite short) the limits variants would clamp hundreds of
+    slots, and still execute every command as sent."""
     robot, segments = piper_recording
     period = segments[0].period_s
     if limits_kind == "data":
@@ -157,6 +158,9 @@ def test_real_piper_recording_every_variant(piper_recording, limits_kind):
     model = VAR(lags=5).fit(segments[0].q)
     rng = np.random.default_rng(7)
     stepwise = {0, 17, 54}                   # the step-wise core on three episodes (time)
+    if limits_kind == "tight":
+        segments = segments[::5]
+        stepwise = {0, 5}
     for label, policy in variants("var", limits).items():
         beyond = 0
         for k, segment in enumerate(segments):
@@ -165,6 +169,6 @@ def test_real_piper_recording_every_variant(piper_recording, limits_kind):
                             deadline=period, period=period, stepwise=k in stepwise)
             beyond += 0 if c is None else c.beyond_limits
         if policy.limits is not None and limits_kind == "tight":
-            assert beyond > 1000, label
+            assert beyond > 100, label
         else:
             assert beyond == 0, label

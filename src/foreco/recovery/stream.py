@@ -233,7 +233,8 @@ class RecoveryStream:
         error = last - (command - v_c * period)
         close = brake_speed(np.abs(error), self._clamp.brake_step, period)
         proposal = last + (v_c - np.sign(error) * close) * period
-        return command if np.allclose(proposal, command, rtol=0.0, atol=1e-12) else proposal
+        # landed on the command (up to rounding): the command itself, so the slot is verbatim
+        return command if np.max(np.abs(proposal - command)) <= 1e-12 else proposal
 
     def _on_time(self, command: np.ndarray) -> tuple[np.ndarray, Status]:
         resumed = self.counters.current_burst > 0
