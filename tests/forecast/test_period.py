@@ -33,9 +33,17 @@ def test_a_model_of_unknown_period_is_a_note():
     assert note.startswith("model file 'b.npz' does not record the period") and "50 ms" in note
 
 
-def test_the_experiments_and_the_agent_use_the_same_rule():
-    from foreco.experiments import datasets
-    from foreco.forecast import period
+def test_the_sweep_and_the_agent_refuse_a_model_of_another_period_alike(tmp_path):
+    import dataclasses
 
-    assert datasets.check_model_period is period.check_model_period
-    assert datasets.model_period_s is period.model_period_s
+    from foreco.experiments import sweep
+    from foreco.runtime.agent_config import check_model_period as agent_check
+
+    path = str(VAR(lags=2).fit(Trajectory(smooth_stream(200), 0.15)).save(tmp_path / "m.npz"))
+    spec = dataclasses.replace(sweep.SweepSpec(), models=(path,))
+    with pytest.raises(ConfigError, match="150 ms") as in_sweep:
+        sweep._model_notes(spec, 0.02)
+    with pytest.raises(ConfigError, match="150 ms") as in_agent:
+        agent_check(VAR(lags=2).fit(Trajectory(smooth_stream(200), 0.15)), 0.02, path)
+    # the one rule's wording, whoever asks
+    assert "20 ms" in str(in_sweep.value) and "20 ms" in str(in_agent.value)

@@ -11,7 +11,6 @@ from foreco.config import config_hash
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.experiments.progress import progress_bar
-from foreco.forecast.period import check_model_period, model_period_s  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)

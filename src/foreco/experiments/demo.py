@@ -135,9 +135,9 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     report = _report_text(config, meta, accuracy, summary, figures, elapsed, data_text,
                           list(getattr(controlled, "notes", ())))
     if sweep_dir is not None:
-        report += (f"\n## Interference sweep (quick preset)\n\nA small 802.11 interference sweep "
-                   f"(`foreco sweep --quick`): see [sweep/report.md](sweep/report.md). The full "
-                   f"sweep is `foreco sweep`.\n")
+        report += ("\n## Interference sweep (quick preset)\n\nA small 802.11 interference sweep "
+                   "(`foreco sweep --quick`): see [sweep/report.md](sweep/report.md). The full "
+                   "sweep is `foreco sweep`.\n")
     _write_json(run_dir / "results.json", meta, accuracy, controlled, summary)
     path = atomic_write_text(run_dir / "report.md", report)
     print(_summary_text(summary, accuracy), file=out)

@@ -21,24 +21,20 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from foreco.errors import ConfigError
-from foreco.experiments.accuracy import (AccuracyConfig, AccuracyResult, accuracy_table,
-                                         build_model, run_accuracy)
+from foreco.experiments.accuracy import (AccuracyConfig, AccuracyResult, build_model,
+                                         run_accuracy)
 from foreco.experiments.controlled import (ControlledConfig, run_controlled,
                                            summarise_controlled)
-from foreco.experiments.metrics import rmse_mm
-from foreco.experiments.progress import progress_bar
-from foreco.experiments.report import atomic_write_text, markdown_table
 
 #: policy switch sets tried on top of the chosen forecasters
 SWITCH_SETS = ("fade", "limits", "fade+limits", "fade+limits+rejoin", "resync", "piggyback")
@@ -185,7 +181,7 @@ def wifi_rows(config: EvaluateConfig, test: Sequence[Any], variants: dict[str, A
     return rows, list(result.notes)
 
 
-def _mean_by(rows: list[dict[str, Any]], key: str) -> dict[tuple[str, str], float]:
+def mean_rmse_by(rows: list[dict[str, Any]], key: str) -> dict[tuple[str, str], float]:
     out: dict[tuple[str, str], list[float]] = {}
     for r in rows:
         out.setdefault((str(r[key]), r["policy"]), []).append(r["rmse_mm"])
@@ -205,7 +201,7 @@ def score_variants(controlled_summary: list[dict[str, Any]], wifi: list[dict[str
     for r in controlled_summary:
         scenarios.setdefault(f"K={r['burst_len']}", {})[r["policy"]] = r["rmse_mm_mean"]
         violations[r["policy"]] = violations.get(r["policy"], 0) + int(r["violations"])
-    for (level, policy), value in _mean_by(wifi, "level").items():
+    for (level, policy), value in mean_rmse_by(wifi, "level").items():
         scenarios.setdefault(level, {})[policy] = value
     for r in wifi:
         violations[r["policy"]] = violations.get(r["policy"], 0) + int(r.get("limit_violations", 0))

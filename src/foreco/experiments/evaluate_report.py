@@ -36,18 +36,18 @@ def _scenario_tables(evaluation: Any) -> tuple[list[dict[str, Any]], list[dict[s
                          "max dev mm": r["max_dev_mm_max"],
                          "/ hold": r["rmse_mm_mean"] / hold if hold > 0 else 1.0,
                          "violations": r["violations"]})
+    from foreco.experiments.evaluate import mean_rmse_by
+
+    means = mean_rmse_by(evaluation.wifi, "level")
     wifi_rows = []
-    levels = list(dict.fromkeys(r["level"] for r in evaluation.wifi))
-    for level in levels:
-        sel = [r for r in evaluation.wifi if r["level"] == level]
-        policies = list(dict.fromkeys(r["policy"] for r in sel))
-        means = {p: float(np.mean([r["rmse_mm"] for r in sel if r["policy"] == p]))
-                 for p in policies}
-        missed = float(np.mean([r["missed_share"] for r in sel]))
-        for p in policies:
-            wifi_rows.append({"level": level, "missed": missed, "policy": p,
-                              "RMSE mm": means[p],
-                              "/ hold": means[p] / means["hold"] if means["hold"] > 0 else 1.0})
+    for level in dict.fromkeys(r["level"] for r in evaluation.wifi):
+        missed = float(np.mean([r["missed_share"] for r in evaluation.wifi
+                                if r["level"] == level]))
+        hold = means[(level, "hold")]
+        for (name, policy), value in means.items():
+            if name == level:
+                wifi_rows.append({"level": level, "missed": missed, "policy": policy,
+                                  "RMSE mm": value, "/ hold": value / hold if hold > 0 else 1.0})
     return ctl_rows, wifi_rows
 
 

@@ -462,8 +462,7 @@ def _build_context(spec: SweepSpec) -> SweepContext:
 
 def _model_notes(spec: SweepSpec, period_s: float) -> list[str]:
     """Check every model file against the sweep's period (ConfigError when it differs)."""
-    from foreco.experiments.datasets import check_model_period
-    from foreco.forecast import load_forecaster
+    from foreco.forecast import check_model_period, load_forecaster
 
     notes = [check_model_period(load_forecaster(path), period_s, f"sweep.models {path!r}")
              for path in spec.models]
