@@ -319,7 +319,8 @@ def test_policy_from_mapping_builds_each_switch():
 
 
 @pytest.mark.parametrize("mapping, match", [
-    ({"fade": {"after": 0}}, "fade.after"),
+    ({"fade": {"after": -1}}, "fade.after"),
+    ({"fade": {"coast": "yes"}}, "fade.coast"),
     ({"fade": {"factor": 1.0}}, "fade.factor"),
     ({"fade": {"after": 30, "hold_after": 10}}, "after <= hold_after"),
     ({"rejoin": True}, "needs 'policy.limits'"),

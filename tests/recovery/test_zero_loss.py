@@ -67,7 +67,7 @@ def check_exact(q, delays, model, policy, deadline=PERIOD, period=PERIOD, stepwi
 
 def test_every_label_is_covered():
     policies = variants("var", JointLimits.from_robot())
-    assert len(SWITCH_SETS) == 32 and len(policies) == 24  # rejoin implies limits
+    assert len(SWITCH_SETS) == 2 ** len(_SWITCHES) and len(policies) == 48  # rejoin implies limits
     assert "plain" in policies and "fade+limits+resync+rejoin+piggyback" in policies
 
 

@@ -49,10 +49,13 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.recovery.limits import JointLimits, LimitClamp, _positive_floats, _positive_int
 
-__all__ = ["Fade", "JointLimits", "LimitClamp", "Piggyback", "RecoveryPolicy", "Rejoin",
-           "RejoinPlanner", "parse_variant", "policy_from_mapping", "sender_forecasts"]
+__all__ = ["AUTO", "Calibration", "Fade", "JointLimits", "LimitClamp", "Piggyback",
+           "RecoveryPolicy", "Rejoin", "RejoinPlanner", "Stabilise", "parse_variant",
+           "policy_from_mapping", "policy_to_mapping", "sender_forecasts"]
 
-_SWITCHES = ("fade", "limits", "resync", "rejoin", "piggyback")
+_SWITCHES = ("fade", "limits", "resync", "rejoin", "piggyback", "stabilise")
+#: the label switch that asks for a calibrated policy (:func:`foreco.recovery.calibrate`)
+AUTO = "auto"
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,16 @@ class Fade:
     for the rest of the burst the slot keeps the executed velocity instead, faded the same way,
     or holds if that velocity is above ``guard_velocity`` (default 1 rad/s, the Niryo One's
     URDF limit: the executed motion was itself a jump).
+
+    ``coast`` (off by default; the calibrated ``auto`` policy turns it on): past ``after``
+    misses the slot no longer reads the forecast chain at all; it keeps the velocity the arm
+    had after the ``after``-th miss, decayed by ``factor`` each slot (``x_i = x_{i-1} +
+    factor * (x_{i-1} - x_{i-2})``), so a chain that would diverge later in the burst is
+    never evaluated. With ``after = 0`` the arm coasts from the first miss on the velocity of
+    its last two executed commands. ``guard_window`` (off by default): the guard also checks
+    every second difference of the window the forecaster reads, not only the proposal's, so
+    a window that splices a burst's forecasts and the real commands that ended it (a jump no
+    operator made) is never extrapolated.
     """
 
     after: int = 10
@@ -78,9 +91,17 @@ class Fade:
     stop_after: int = 50
     guard_acceleration: float = 10.0
     guard_velocity: float = 1.0
+    coast: bool = False
+    guard_window: bool = False
 
     def __post_init__(self) -> None:
-        _positive_int("fade", "after", self.after)
+        if isinstance(self.after, bool) or not isinstance(self.after, (int, np.integer)) \
+                or self.after < 0:
+            raise ConfigError(f"'fade.after' must be an int >= 0, got {self.after!r}")
+        for name in ("coast", "guard_window"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"'fade.{name}' must be true or false, got "
+                                  f"{getattr(self, name)!r}")
         _positive_int("fade", "hold_after", self.hold_after)
         _positive_int("fade", "stop_after", self.stop_after)
         if isinstance(self.factor, bool) or not (0.0 <= float(self.factor) < 1.0):
@@ -141,18 +162,80 @@ class Piggyback:
 
 
 @dataclass(frozen=True)
+class Stabilise:
+    """Anchor a linear forecast at the newest pose and damp its velocity dynamics.
+
+    A constant window then forecasts itself (no drift of a resting arm), and the spectral
+    radius of the forecast's velocity dynamics is at most ``max_radius`` (1.0: anchoring
+    only). See :mod:`foreco.recovery.stability`. A forecaster without a linear form is anchored
+    by forecasting twice (``p = x + f(window) - f(x, ..., x)``); it cannot be damped.
+    """
+
+    max_radius: float = 1.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.max_radius, bool) or not (0.0 <= float(self.max_radius) <= 1.0):
+            raise ConfigError(f"'stabilise.max_radius' must be a number in [0, 1], got "
+                              f"{self.max_radius!r}")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What :func:`foreco.recovery.calibrate` measured and chose (kept with the policy).
+
+    ``pending`` marks a policy a label asked to calibrate (``"var+auto"``) before any data was
+    seen; such a policy cannot run. The curves are mean squared joint errors (rad^2, summed over
+    joints) after k = 1 .. len consecutive misses, from clean windows of the validation data.
+    """
+
+    pending: bool = False
+    period_s: float | None = None
+    data_hash: str | None = None
+    windows: int = 0
+    chain: tuple[float, ...] = ()
+    hold: tuple[float, ...] = ()
+    chosen: tuple[float, ...] = ()
+    max_radius: float | None = None
+    velocity_radius: float | None = None
+    note: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Calibration":
+        """Inverse of :meth:`to_dict`; raises ConfigError on unknown keys."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"'policy.calibration' must be a table, got {data!r}")
+        unknown = sorted(set(data) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ConfigError(f"unknown 'policy.calibration' keys {unknown}")
+        values = {k: (tuple(float(x) for x in v) if isinstance(v, list) else v)
+                  for k, v in data.items()}
+        return cls(**values)
+
+
+@dataclass(frozen=True)
 class RecoveryPolicy:
-    """Which policy switches are on; ``RecoveryPolicy()`` is the paper's rule."""
+    """Which policy switches are on; ``RecoveryPolicy()`` is the paper's rule.
+
+    ``calibration`` is set on a policy :func:`foreco.recovery.calibrate` built (label
+    ``"auto"``), with what it measured.
+    """
 
     fade: Fade | None = None
     limits: JointLimits | None = None
     resync: bool = False
     rejoin: Rejoin | None = None
     piggyback: Piggyback | None = None
+    stabilise: Stabilise | None = None
+    calibration: Calibration | None = None
 
     def __post_init__(self) -> None:
         for name, kind in (("fade", Fade), ("limits", JointLimits), ("rejoin", Rejoin),
-                           ("piggyback", Piggyback)):
+                           ("piggyback", Piggyback), ("stabilise", Stabilise),
+                           ("calibration", Calibration)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise ConfigError(f"'policy.{name}' must be a {kind.__name__} or None, "
@@ -166,14 +249,22 @@ class RecoveryPolicy:
     @property
     def is_plain(self) -> bool:
         """True when every switch is off (the paper's rule)."""
-        return not (self.fade or self.limits or self.resync or self.rejoin or self.piggyback)
+        return not (self.fade or self.limits or self.resync or self.rejoin or self.piggyback
+                    or self.stabilise or self.calibration)
+
+    @property
+    def pending(self) -> bool:
+        """True for an ``auto`` policy that still has to be calibrated."""
+        return self.calibration is not None and self.calibration.pending
 
     def switches(self) -> tuple[str, ...]:
         """Names of the switches that are on."""
         return tuple(name for name in _SWITCHES if getattr(self, name))
 
     def label(self) -> str:
-        """Short name, e.g. ``"plain"`` or ``"fade+limits+rejoin"``."""
+        """Short name, e.g. ``"plain"``, ``"fade+limits+rejoin"`` or ``"auto"``."""
+        if self.calibration is not None:
+            return AUTO
         return "+".join(self.switches()) or "plain"
 
     def check_joints(self, d: int) -> None:
@@ -184,8 +275,29 @@ class RecoveryPolicy:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for config hashes and reports)."""
-        return {name: (asdict(value) if hasattr(value, "__dataclass_fields__") else value)
-                for name, value in ((n, getattr(self, n)) for n in _SWITCHES)}
+        out = {name: (asdict(value) if hasattr(value, "__dataclass_fields__") else value)
+               for name, value in ((n, getattr(self, n)) for n in _SWITCHES)}
+        if self.calibration is not None:
+            out["calibration"] = self.calibration.to_dict()
+        return out
+
+
+def policy_to_mapping(policy: RecoveryPolicy) -> dict[str, Any]:
+    """The mapping :func:`policy_from_mapping` rebuilds ``policy`` from (JSON/TOML data:
+    explicit limits, every option, the calibration record)."""
+    out: dict[str, Any] = {}
+    for name in ("fade", "rejoin", "piggyback", "stabilise"):
+        value = getattr(policy, name)
+        if value is not None:
+            out[name] = {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in asdict(value).items()}
+    if policy.limits is not None:
+        out["limits"] = policy.limits.to_mapping()
+    if policy.resync:
+        out["resync"] = True
+    if policy.calibration is not None:
+        out["calibration"] = policy.calibration.to_dict()
+    return out
 
 
 def policy_from_mapping(mapping: Mapping[str, Any] | None, robot: Any = "niryo_one",
@@ -204,11 +316,14 @@ def policy_from_mapping(mapping: Mapping[str, Any] | None, robot: Any = "niryo_o
         return RecoveryPolicy()
     if not isinstance(mapping, Mapping):
         raise ConfigError(f"'policy' must be a table of switches, got {mapping!r}")
-    unknown = sorted(set(mapping) - set(_SWITCHES))
+    unknown = sorted(set(mapping) - set(_SWITCHES) - {"calibration"})
     if unknown:
         raise ConfigError(f"unknown 'policy' switches {unknown}; choose from {list(_SWITCHES)}")
     parts: dict[str, Any] = {}
-    for name, kind in (("fade", Fade), ("rejoin", Rejoin), ("piggyback", Piggyback)):
+    if mapping.get("calibration") is not None:
+        parts["calibration"] = Calibration.from_dict(mapping["calibration"])
+    for name, kind in (("fade", Fade), ("rejoin", Rejoin), ("piggyback", Piggyback),
+                       ("stabilise", Stabilise)):
         options = _options(name, mapping.get(name, False))
         if options is not None:
             parts[name] = _build(name, kind, options)
@@ -388,10 +503,15 @@ def parse_variant(label: str, robot: Any = "niryo_one",
     if not isinstance(label, str) or not label.strip("+"):
         raise ConfigError(f"a policy variant must be '<model>[+switch...]', got {label!r}")
     model, *switches = label.lower().split("+")
+    if AUTO in switches:
+        if switches != [AUTO]:
+            raise ConfigError(f"variant {label!r}: 'auto' is a whole policy (calibrated fade, "
+                              f"limits and stabilise); use '{model}+auto' alone")
+        return model, RecoveryPolicy(calibration=Calibration(pending=True))
     unknown = sorted(set(switches) - set(_SWITCHES))
     if unknown:
         raise ConfigError(f"variant {label!r}: unknown switches {unknown}; choose from "
-                          f"{list(_SWITCHES)}")
+                          f"{list(_SWITCHES) + [AUTO]}")
     options = dict(options or {})
     wanted = set(switches) | ({"limits"} if "rejoin" in switches else set())
     mapping = {name: options.get(name, True) for name in _SWITCHES if name in wanted}

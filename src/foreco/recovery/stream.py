@@ -35,7 +35,9 @@ from foreco.forecast.base import Forecaster
 from foreco.forecast.simple import Hold
 from foreco.recovery.compiled import lag_sum_step, linear_form
 from foreco.recovery.limits import brake_speed
+from foreco.errors import ConfigError
 from foreco.recovery.policy import LimitClamp, RecoveryPolicy, RejoinPlanner
+from foreco.recovery.stability import stabilised_form
 
 
 class Status(IntEnum):
@@ -98,7 +100,13 @@ class RecoveryStream:
         self._lags = forecaster.history_length
         self._d = forecaster.n_features_
         policy.check_joints(self._d)
+        if policy.pending:
+            raise ConfigError("an 'auto' policy must be calibrated first: "
+                              "foreco.recovery.calibrate(forecaster, validation, period_s)")
         form = None if forecaster.online else linear_form(forecaster)
+        if form is not None and policy.stabilise is not None:
+            form = stabilised_form(*form, self._lags, policy.stabilise.max_radius)
+        self._anchor = form is None and policy.stabilise is not None
         # a linear forecaster forecasts with the batch kernel's lag sum, so both round alike
         self._linear = None if form is None else (np.ascontiguousarray(form[0].T), form[1])
         self._is_hold = isinstance(forecaster, Hold)
@@ -281,31 +289,49 @@ class RecoveryStream:
         if fade is not None and burst > fade.hold_after:
             status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
             return last.copy(), status, last.copy()
+        if fade is not None and fade.coast and burst > fade.after:
+            return self._coast(fade, burst)  # the chain is not read past 'after'
         proposal, status = self._proposal()
         if fade is None or status is not Status.FORECAST:
             return proposal, status, proposal
-        if self._diverged or self._implausible(proposal, fade.guard_acceleration):
+        if self._diverged or self._implausible(proposal, fade):
             # the chain is running away: keep the executed velocity (fading it), as UR does
             self._diverged = True
             self.counters.guarded += 1
-            step = last - self._executed[1]
-            if np.any(np.abs(step) > fade.guard_velocity * self.period_s):
-                return last.copy(), Status.HOLD, last.copy()  # not a speed to keep: hold
-            gain = fade.factor if burst > fade.after else 1.0
-            q = last + gain * step
-            return q, status, q
+            return self._coast(fade, burst)
         if burst <= fade.after:
             return proposal, status, proposal
         previous = self._history[(self._count - 1) % self._span]
         gain = fade.factor ** (burst - fade.after)
         return last + gain * (proposal - previous), status, proposal
 
-    def _implausible(self, proposal: np.ndarray, guard: float) -> bool:
-        """True when the forecast chain's acceleration exceeds ``guard`` rad/s^2 on a joint."""
+    def _coast(self, fade, burst: int) -> tuple[np.ndarray, Status, np.ndarray]:  # noqa: ANN001
+        """Keep the executed velocity, decayed by ``factor`` past ``after`` misses; hold when
+        that velocity is above ``guard_velocity`` (the executed motion was itself a jump)."""
+        last = self._executed[0]
+        step = last - self._executed[1]
+        if np.any(np.abs(step) > fade.guard_velocity * self.period_s):
+            return last.copy(), Status.HOLD, last.copy()  # not a speed to keep: hold
+        gain = fade.factor if burst > fade.after else 1.0
+        q = last + gain * step
+        return q, Status.FORECAST, q
+
+    def _implausible(self, proposal: np.ndarray, fade) -> bool:  # noqa: ANN001
+        """True when the forecast chain's acceleration exceeds ``fade.guard_acceleration``
+        rad/s^2 on a joint: the proposal's, and with ``guard_window`` every one along the
+        window too (the same ``|a - 2 b + c| / Omega^2 > guard`` test, entry by entry)."""
+        if not np.all(np.isfinite(proposal)):
+            return True
+        limit = fade.guard_acceleration * self.period_s * self.period_s
         h1 = self._history[(self._count - 1) % self._span]
         h2 = self._history[(self._count - 2) % self._span]
-        accel = np.abs(proposal - 2.0 * h1 + h2) / (self.period_s * self.period_s)
-        return bool(np.any(accel > guard)) or not np.all(np.isfinite(proposal))
+        if np.any(np.abs(proposal - 2.0 * h1 + h2) > limit):
+            return True
+        if fade.guard_window and self._count >= 3:
+            start = (self._count - min(self._lags, self._count)) % self._span
+            window = self._history[start:start + min(self._lags, self._count)]
+            return bool(np.any(np.abs(window[2:] - 2.0 * window[1:-1] + window[:-2]) > limit))
+        return False
 
     def _proposal(self) -> tuple[np.ndarray, Status]:
         piggy = self._piggyback_for(self._count)
@@ -319,7 +345,11 @@ class RecoveryStream:
 
     def _forecast(self, window: np.ndarray) -> np.ndarray:
         if self._linear is None:
-            return np.asarray(self.forecaster._predict_next(window), dtype=np.float64)
+            p = np.asarray(self.forecaster._predict_next(window), dtype=np.float64)
+            if self._anchor:  # stabilise without a linear form: forecast the step from the pose
+                rest = np.tile(window[-1], (len(window), 1))
+                p = window[-1] + (p - np.asarray(self.forecaster._predict_next(rest)))
+            return p
         return lag_sum_step(window, *self._linear)
 
     def _record(self, q: np.ndarray, history: np.ndarray, status: Status, verbatim: bool) -> None:
