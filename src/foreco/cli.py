@@ -182,9 +182,32 @@ def _train(args: argparse.Namespace) -> int:
         print(f"alpha {args.alpha:g}: training on {describe_recording(segments)}; "
               f"{describe_recording(test)} held out")
     model = build_model(args.model, args.lags).fit(segments)
+    if not args.no_calibrate:
+        _calibrate_into(model, segments, args.robot or "niryo_one")
     path = model.save(args.output)
     print(f"trained {model!r} on {model.fit_summary_.describe()} -> {path}")
     return 0
+
+
+def _calibrate_into(model, segments, robot) -> None:  # noqa: ANN001
+    """Store the calibrated ``auto`` policy in ``model`` (what ``foreco agent`` runs)."""
+    from foreco.experiments.variants import calibration_split
+    from foreco.recovery.calibrate import calibrate
+    from foreco.recovery.policy import policy_to_mapping
+
+    from foreco.errors import DataError
+
+    validation = calibration_split(segments)
+    try:
+        policy = calibrate(model, validation, robot=robot)
+    except DataError as exc:    # too little data to measure: the model is still usable
+        print(f"foreco train: warning: no calibrated policy stored ({exc}); 'foreco agent' "
+              "will run the plain rule with this model unless --policy says otherwise",
+              file=sys.stderr)
+        return
+    model.recovery_policy_ = policy_to_mapping(policy)
+    print(f"calibrated the 'auto' policy on the last 20 % of the training data "
+          f"(data hash {policy.calibration.data_hash}): {policy.calibration.note}")
 
 
 def _channel(args: argparse.Namespace) -> int:
@@ -567,6 +590,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--pauses", default="split", choices=("split", "hold"),
                        help="pauses split the recording into segments (default) or are "
                             "filled with the held pose")
+    train.add_argument("--no-calibrate", action="store_true",
+                       help="do not store a calibrated 'auto' recovery policy in the model file "
+                            "(by default one is calibrated on the last 20 %% of the training "
+                            "data and 'foreco agent' runs it)")
     train.add_argument("-o", "--output", required=True, help="model file (.npz)")
     train.set_defaults(func=_train)
 

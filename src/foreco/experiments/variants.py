@@ -79,7 +79,7 @@ def build_variants(labels: tuple[str, ...], fit_model: Callable[[str], Forecaste
                    robot: Any = "niryo_one",
                    options: Mapping[str, Any] | None = None, *,
                    limits: JointLimits | None = None, data: Any = None,
-                   margin: float = 1.25) -> dict[str, Variant]:
+                   margin: float = 1.25, validation: Any = None) -> dict[str, Variant]:
     """Variants for ``labels``; each distinct model is fitted once by ``fit_model(name)``.
 
     Parameters
@@ -107,7 +107,34 @@ def build_variants(labels: tuple[str, ...], fit_model: Callable[[str], Forecaste
         variant_limits(robot, limits=limits, data=data, margin=margin)
     parsed = {label: parse_variant(label, robot, options, base) for label in labels}
     fitted = {model: fit_model(model) for model in dict.fromkeys(m for m, _ in parsed.values())}
-    return {label: Variant(fitted[model], policy) for label, (model, policy) in parsed.items()}
+    out = {}
+    for label, (model, policy) in parsed.items():
+        if policy.pending:
+            policy = _calibrated(label, fitted[model], validation, robot, options, base)
+        out[label] = Variant(fitted[model], policy)
+    return out
+
+
+def _calibrated(label: str, forecaster: Forecaster, validation: Any, robot: Any,
+                options: Mapping[str, Any] | None, base: JointLimits | None) -> RecoveryPolicy:
+    """The calibrated policy of an ``auto`` label, with the set's limits."""
+    from foreco.recovery.calibrate import calibrate
+
+    if validation is None:
+        raise ConfigError(f"variant {label!r} asks for a calibrated policy ('auto') but no "
+                          "validation data was given")
+    model = label.split("+", 1)[0]
+    limits = parse_variant(f"{model}+limits", robot, options, base)[1].limits
+    return calibrate(forecaster, validation, robot=robot, limits=limits)
+
+
+def calibration_split(train: Any, share: float = 0.2) -> list[Any]:
+    """The validation data an ``auto`` variant is calibrated on: the last ``share`` of the
+    training recording (whole segments where it has several; see
+    :func:`foreco.data.recording.split_segments`). The test data stays unseen."""
+    from foreco.data.recording import split_segments
+
+    return split_segments(train, 1.0 - share)[1]
 
 
 def limit_violations(executed: np.ndarray, start: np.ndarray, policy_limits: Any,

@@ -237,6 +237,10 @@ class Forecaster:
         Their joint names, or None (unknown).
     fit_summary_ : FitSummary or None
         Segments and commands the fit used and left out (None: loaded from an old file).
+    recovery_policy_ : dict or None
+        The calibrated recovery policy stored with the model (``foreco train`` calibrates one,
+        :func:`foreco.recovery.calibrate`; :func:`foreco.recovery.policy.policy_to_mapping`
+        form), which ``foreco agent`` runs unless told otherwise; None: none stored.
     """
 
     name: ClassVar[str] = ""
@@ -251,6 +255,7 @@ class Forecaster:
     period_s_: float | None = None
     joint_names_: tuple[str, ...] | None = None
     fit_summary_: FitSummary | None = None
+    recovery_policy_: dict | None = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -451,6 +456,7 @@ class Forecaster:
             "joint_names": None if self.joint_names_ is None else list(self.joint_names_),
             "fit_summary": None if self.fit_summary_ is None else self.fit_summary_.to_dict(),
             "foreco_version": __version__,
+            "recovery_policy": self.recovery_policy_,
         }
         arrays = {f"state_{k}": np.asarray(getattr(self, k)) for k in self._state_names}
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
@@ -509,7 +515,44 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
             raise DataError(f"model file {str(source)!r}: '{key}' holds non-finite values")
         setattr(model, key, state[key])
     model._after_load()
+    model.recovery_policy_ = _stored_policy(header, model, str(source))
+    _check_stable(model, str(source))
     return model
+
+
+#: a model file whose one-step forecast, fed back, has a companion spectral radius above this is
+#: refused: its chain grows by more than 2.7x per second at 50 Hz on its worst mode (fitted VARs
+#: of smooth motion sit at 0.999 to 1.0001: positions integrate velocities)
+MAX_COMPANION_RADIUS = 1.02
+
+
+def _check_stable(model: Forecaster, source: str) -> None:
+    """Refuse a linear model whose fed-back forecast chain explodes."""
+    from foreco.recovery.compiled import linear_form
+    from foreco.recovery.stability import companion_radius
+
+    form = None if model.online else linear_form(model)
+    if form is None:
+        return
+    radius = companion_radius(form[0], model.history_length)
+    if not radius <= MAX_COMPANION_RADIUS:
+        raise DataError(f"model file {source!r}: its forecast chain explodes (companion "
+                        f"spectral radius {radius:.6g} > {MAX_COMPANION_RADIUS}); refit it")
+
+
+def _stored_policy(header: dict[str, Any], model: Forecaster, source: str) -> dict | None:
+    """The calibrated policy of a model file's header, checked (None when absent)."""
+    stored = header.get("recovery_policy")
+    if stored is None:
+        return None
+    from foreco.errors import ForecoError
+    from foreco.recovery.policy import policy_from_mapping
+
+    try:
+        policy_from_mapping(stored).check_joints(model.n_features_)
+    except ForecoError as exc:
+        raise DataError(f"model file {source!r}: 'recovery_policy' is invalid: {exc}") from None
+    return stored
 
 
 def _training_record(header: dict[str, Any], d: int, source: str

@@ -102,7 +102,9 @@ class Fade:
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"'fade.{name}' must be true or false, got "
                                   f"{getattr(self, name)!r}")
-        _positive_int("fade", "hold_after", self.hold_after)
+        if isinstance(self.hold_after, bool) or not isinstance(self.hold_after, (int, np.integer)) \
+                or self.hold_after < 0:
+            raise ConfigError(f"'fade.hold_after' must be an int >= 0, got {self.hold_after!r}")
         _positive_int("fade", "stop_after", self.stop_after)
         if isinstance(self.factor, bool) or not (0.0 <= float(self.factor) < 1.0):
             raise ConfigError(f"'fade.factor' must be a number in [0, 1), got {self.factor!r}")

@@ -336,8 +336,14 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
         config = dataclasses.replace(config, period_s=period)
     robot = _limits_robot(config)
     base = _agent_limits(config)
+    wanted = config.policy
+    if wanted is None and forecaster.recovery_policy_ is not None:
+        wanted = forecaster.recovery_policy_   # the model file's calibrated policy
+        notes.append(f"running the calibrated policy stored in {config.model_file!r} "
+                     f"({', '.join(k for k in wanted if k != 'calibration')}); "
+                     "'agent.policy' = {} runs the paper's plain rule")
     try:
-        policy = policy_from_mapping(config.policy, "niryo_one" if robot is None else robot,
+        policy = policy_from_mapping(wanted, "niryo_one" if robot is None else robot,
                                      limits=base)
         policy.check_joints(config.joint_count)
     except ForecoError as exc:
