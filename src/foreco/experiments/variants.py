@@ -148,8 +148,44 @@ def path_violations(path: np.ndarray, policy_limits: Any, period_s: float,
                     tol: float = 1e-9) -> int:
     """Slots of ``path[2:]`` outside the position, velocity or acceleration limits (finite
     differences at the period, from the two commands ``path[:2]`` before them)."""
+    return int(np.count_nonzero(violation_flags(path, policy_limits, period_s, tol)))
+
+
+def violation_flags(path: np.ndarray, policy_limits: Any, period_s: float,
+                    tol: float = 1e-9, at: np.ndarray | None = None) -> np.ndarray:
+    """Per slot of ``path[2:]``: outside a limit (see :func:`path_violations`); only the
+    slots ``at`` (indices into ``path[2:]``) when given."""
     lower, upper, vmax, amax = policy_limits.arrays()
-    bad = np.any((path[2:] < lower - tol) | (path[2:] > upper + tol), axis=1)
-    bad |= np.any(np.abs(np.diff(path, axis=0))[1:] > vmax * period_s + tol, axis=1)
-    bad |= np.any(np.abs(np.diff(path, 2, axis=0)) > amax * period_s ** 2 + tol, axis=1)
-    return int(np.count_nonzero(bad))
+    s = np.arange(len(path) - 2) if at is None else np.asarray(at)
+    x0, x1, x2 = path[s + 2], path[s + 1], path[s]
+    with np.errstate(invalid="ignore", over="ignore"):   # a diverged chain: inf - inf
+        bad = np.any((x0 < lower - tol) | (x0 > upper + tol), axis=1)
+        bad |= np.any(np.abs(x0 - x1) > vmax * period_s + tol, axis=1)
+        bad |= np.any(np.abs((x0 - x1) - (x1 - x2)) > amax * period_s ** 2 + tol, axis=1)
+        bad |= ~np.all(np.isfinite(x0), axis=1)
+    return bad
+
+
+class ViolationCounter:
+    """:func:`limit_violations` of many executed streams against one sent stream, computed
+    only where an executed stream differs from the sent one (and the two slots after, whose
+    finite differences read it): the sent stream's own flags are computed once."""
+
+    def __init__(self, sent: np.ndarray, start: np.ndarray, policy_limits: Any,
+                 period_s: float, tol: float = 1e-9) -> None:
+        self.sent, self.start = sent, np.asarray(start, dtype=np.float64)
+        self.limits, self.period_s, self.tol = policy_limits, float(period_s), tol
+        self.flags = violation_flags(np.vstack([self.start, self.start, sent]),
+                                     policy_limits, period_s, tol)
+        self.base = int(np.count_nonzero(self.flags))
+
+    def __call__(self, executed: np.ndarray) -> int:
+        changed = np.flatnonzero(np.any(executed != self.sent, axis=1))
+        if changed.size == 0:
+            return self.base
+        n = len(self.sent)
+        at = np.unique(np.concatenate([changed, changed + 1, changed + 2]))
+        at = at[at < n]
+        path = np.vstack([self.start, self.start, executed])
+        new = violation_flags(path, self.limits, self.period_s, self.tol, at=at)
+        return self.base - int(np.count_nonzero(self.flags[at])) + int(np.count_nonzero(new))
