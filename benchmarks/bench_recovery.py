@@ -17,6 +17,13 @@ core:
   the clock starts, so only the core's calls are timed (one run over ``--stepwise-n`` commands,
   the first of the trajectory; the rate is per command-step, so it scales linearly).
 
+A policy case follows: ``var+fade+limits+stabilise`` (fade with ``coast`` and ``guard_window``,
+limits from the data as the sweep builds them, :meth:`JointLimits.for_data`) over the same stream
+and channels, the compiled policy kernel (``simulate_detailed(engine="numba")``, best of
+``--repeats``) against the Python :class:`RecoveryStream` path (``engine="python"``, best of
+``--policy-python-repeats``), with the ratio; the two are checked to agree bit for bit
+(commands, status, counters).
+
 Batch timings include the input validation of ``simulate_detailed``, as a sweep would call it.
 The numba compilation (or the load of its on-disk cache) is done by a warm-up call before any
 timing and is excluded. The paths are checked to execute the same trajectory (bit for bit).
@@ -99,6 +106,8 @@ def main() -> None:
     parser.add_argument("--python-repeats", type=int, default=3)
     parser.add_argument("--stepwise-n", type=int, default=187_109,
                         help="commands timed through the step-wise core (first of the stream)")
+    parser.add_argument("--policy-python-repeats", type=int, default=1,
+                        help="repeats of the Python stream in the policy case")
     parser.add_argument("--sweep-steps", type=float, default=4.5e9)
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
@@ -178,6 +187,8 @@ def main() -> None:
             summary[channel].update({f"{name} compiled": rate(t_nb),
                                      f"{name} numpy": rate(t_py), f"{name} step-wise": r_sw})
 
+    policy_case(q, channels, var, [train, test], args, deadline, period)
+
     steps, cores = args.sweep_steps, args.cores
     print(f"\n== recovery cost of the full sweep: {steps:.2g} command-steps, half Hold, half VAR, "
           f"on {cores} cores (independent runs, linear scaling assumed) ==")
@@ -188,6 +199,44 @@ def main() -> None:
             parts.append(f"{path} {core_s / cores / 60:,.1f} min")
         print(f"{channel}: " + ", ".join(parts))
     print("numba warm-up (compilation or cache load) excluded from all timings")
+
+
+def policy_case(q: np.ndarray, channels: dict[str, np.ndarray], var: Any, recordings: list,
+                args: argparse.Namespace, deadline: float, period: float) -> None:
+    """``var+fade+limits+stabilise``: the compiled policy kernel against the Python stream."""
+    from foreco.recovery import JointLimits, parse_variant, simulate_detailed
+
+    label = "var+fade+limits+stabilise"
+    limits = JointLimits.for_data("niryo_one", recordings)
+    _, policy = parse_variant(label, options={"fade": {"coast": True, "guard_window": True}},
+                              limits=limits)
+    n = len(q)
+    # warm-up, excluded: the policy kernel compiles (or loads its cache) here
+    simulate_detailed(q[:100], np.zeros(100), var, deadline, engine="numba", policy=policy,
+                      period_s=period)
+    print(f"\n== policy {label} (fade coast + guard_window, limits for the data), VAR"
+          f"({args.lags}), {n:,} commands ==")
+    print(f"{'channel':<44} {'path':<34} {'command-steps/s':>16} {'time':>11}")
+    for channel, delays in channels.items():
+        def run(engine: str, delays: np.ndarray = delays) -> Any:
+            return simulate_detailed(q, delays, var, deadline, engine=engine, policy=policy,
+                                     period_s=period)
+
+        compiled_result, stream_result = run("numba"), run("python")
+        t_nb = best_of(lambda: run("numba"), args.repeats)
+        t_py = best_of(lambda: run("python"), args.policy_python_repeats)
+        for path, t in ((f"compiled policy kernel (best of {args.repeats})", t_nb),
+                        (f"Python RecoveryStream (best of {args.policy_python_repeats})", t_py)):
+            print(f"{channel[:44]:<44} {path:<34} {n / t:>16,.0f} {t * 1e3:>8.1f} ms")
+        c = compiled_result.counters
+        same = (np.array_equal(compiled_result.executed, stream_result.executed)
+                and np.array_equal(compiled_result.status, stream_result.status)
+                and c == stream_result.counters)
+        print(f"{'':<44} ratio compiled / Python stream {t_py / t_nb:,.0f}x; compiled == stream "
+              f"(commands, status, counters, bit for bit): {same}")
+        print(f"{'':<44} counters: forecast {c.forecast:,}, hold {c.hold:,}, stopped "
+              f"{c.stopped:,}, limited {c.limited:,}, beyond_limits {c.beyond_limits:,}, guarded "
+              f"{c.guarded:,}, longest burst {c.longest_burst}")
 
 
 def _longest_run(mask: np.ndarray) -> int:

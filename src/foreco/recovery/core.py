@@ -119,9 +119,12 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
         and a forecaster with a linear one-step forecast (Hold, MovingAverage, VAR, or any
         forecaster with ``_linear_form``). ``"python"`` is the numpy path for every forecaster.
         ``"auto"`` picks ``"numba"`` when it can. For a linear forecaster the engines (and
-        :class:`RecoveryCore`) give bit-identical results. With an active ``policy`` the
-        slots run through :class:`~foreco.recovery.stream.RecoveryStream` (``"auto"`` or
-        ``"python"``; undisturbed on-time stretches are copied in blocks).
+        :class:`RecoveryCore`) give bit-identical results. With an active ``policy``,
+        ``"numba"`` runs the compiled policy kernel of :mod:`foreco.recovery.policy_kernel`
+        (fade, limits and stabilise; ConfigError for rejoin, resync, piggyback or an online
+        forecaster), ``"python"`` drives a :class:`~foreco.recovery.stream.RecoveryStream`
+        slot by slot (undisturbed on-time stretches are copied in blocks), and ``"auto"`` takes
+        the kernel when it can; both give bit-identical results.
     policy : RecoveryPolicy, optional
         Policy switches (:mod:`foreco.recovery.policy`); default: the paper's rule.
     period_s : float, optional
@@ -150,11 +153,8 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
         raise DataError("'delays_s' must be >= 0 (inf for lost), found NaN or a negative delay")
     start = commands[0] if initial is None else _check_initial(initial, d)
     if (policy is not None and not policy.is_plain) or forecaster.online:
-        if engine == "numba":
-            raise ConfigError("'engine' is 'numba' but the compiled kernel runs the plain rule "
-                              "of an offline forecaster only; use engine='auto' or 'python'")
-        return _simulate_policy(commands, delays, forecaster, deadline, start, policy,
-                                _check_period(period_s), sender)
+        return _simulate_policy(commands, delays, forecaster, deadline, start,
+                                policy or RecoveryPolicy(), period_s, sender, engine, kind)
     missed = delays > deadline
     miss_status = Status.HOLD if isinstance(forecaster, Hold) else Status.FORECAST
     if kind == "numba" and form is not None:  # resolve_engine: numba implies a linear form
@@ -284,12 +284,34 @@ def arrival_slots(delays: np.ndarray, deadline: float, period: float) -> np.ndar
 
 
 def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forecaster,
-                     deadline: float, start: np.ndarray, policy: RecoveryPolicy, period: float,
-                     sender: Forecaster | None) -> SimulationResult:
-    """The batch form of the policy rule: a :class:`RecoveryStream` fed slot by slot, in the
-    order the step-wise core sees events (late arrivals due by a slot, then the slot, then the
-    slot's own piggybacked forecast); stretches of on-time commands that need no policy action
-    (the stream is settled and no late command lands) are copied in one block."""
+                     deadline: float, start: np.ndarray, policy: RecoveryPolicy, period_s: Any,
+                     sender: Forecaster | None, engine: str = "python",
+                     kind: str = "python") -> SimulationResult:
+    """The batch form of the policy rule.
+
+    With ``kind`` "numba" (``engine`` "numba", or "auto" with numba installed and a linear
+    forecaster) and a policy the compiled kernel covers (fade, limits, stabilise; see
+    :func:`foreco.recovery.policy_kernel.kernel_refusal`), the compiled kernel of
+    :mod:`foreco.recovery.policy_kernel`, bit-identical to the stream; ``engine`` "numba"
+    with one it does not cover raises ConfigError naming why. Otherwise a
+    :class:`RecoveryStream` fed slot by slot, in the order the step-wise core sees events (late
+    arrivals due by a slot, then the slot, then the slot's own piggybacked forecast); stretches
+    of on-time commands that need no policy action (the stream is settled and no late command
+    lands) are copied in one block."""
+    if kind == "numba":  # resolve_engine: "numba" asked for, or "auto" with numba and a linear form
+        from foreco.recovery.policy_kernel import kernel_refusal, policy_recovery
+
+        reason = kernel_refusal(forecaster, policy)
+        if reason is not None and engine == "numba":
+            raise ConfigError(f"'engine' is 'numba' but the compiled policy kernel cannot run "
+                              f"policy {policy.label()!r}: {reason}; use engine='auto' or "
+                              "'python'")
+        if reason is None:
+            period = _check_period(period_s)
+            missed = delays > deadline
+            return SimulationResult(*policy_recovery(commands, missed, start, forecaster, policy,
+                                                     period, "numba"))
+    period = _check_period(period_s)
     n, d = commands.shape
     stream = RecoveryStream(forecaster, start, period, policy)
     if policy.piggyback is not None:
