@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +109,16 @@ def test_evaluate_uses_every_segment_at_the_data_period_and_writes_a_usable_mode
     text = report.read_text()
     assert "6 segments, 860 commands at 150 ms" in text
     assert results["config_hash"] in text and results["foreco_version"] in text
+    # the arm error (servo model) next to the command error, in every scenario
+    arm = ("arm_rmse_mm", "arm_max_dev_mm", "arm_peak_accel", "command_peak_accel")
+    for row in results["controlled"]["rows"] + results["wifi"]:
+        assert all(math.isfinite(row[k]) for k in arm)
+    assert all(r["arm_rmse_mm"] > 0 for r in results["controlled"]["rows"]
+               if r["policy"] == "hold")
+    for row in results["controlled"]["summary"]:
+        assert math.isfinite(row["arm_rmse_mm_mean"]) and math.isfinite(row["arm_peak_accel"])
+    for header in ("arm RMSE mm", "arm max dev mm", "arm peak accel", "cmd peak accel"):
+        assert text.count(f" {header} |") == 2        # the controlled and the 802.11 table
 
 
 def test_evaluate_is_reproducible_for_a_seed(tmp_path):

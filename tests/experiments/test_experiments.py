@@ -81,6 +81,44 @@ def test_controlled_var_below_hold_on_smooth_motion():
         assert np.all(starts[1:] - ends[:len(starts) - 1] >= config.min_gap)
 
 
+ARM = ("arm_rmse_mm", "arm_max_dev_mm", "arm_peak_accel", "command_peak_accel")
+
+
+def test_controlled_reports_the_arm_error_next_to_the_command_error():
+    from foreco.experiments.controlled import summarise_controlled
+    from foreco.experiments.variants import as_variant
+    from foreco.robot import load_robot
+    from foreco.robot.arm import ReferenceArm, arm_metrics
+
+    robot = load_robot("niryo_one")
+    q = Trajectory(0.3 * smooth_stream(4000, seed=5), 0.02)
+    policies = {"hold": Hold().fit(q), "var": VAR(lags=4).fit(smooth_stream(4000, seed=6))}
+    config = ControlledConfig(burst_lengths=(10,), runs=3, run_duration_s=20.0)
+    result = run_controlled(q, policies, robot, config, show_progress=False)
+    for row in result.rows:
+        assert set(ARM) <= set(row) and all(np.isfinite(row[k]) for k in ARM)
+        assert row["command_peak_accel"] == pytest.approx(row["peak_accel"], rel=1e-12)
+        assert row["arm_peak_accel"] <= 2.0 * (1 + 1e-9)      # the servo's acceleration limit
+    holds = [r for r in result.rows if r["policy"] == "hold"]
+    assert all(r["arm_rmse_mm"] > 0 for r in holds)           # bursts move the arm off its path
+    # the same numbers as a reference arm built by hand over the run's segment
+    plan, row = result.plans[0], holds[0]
+    executed = as_variant(policies["hold"]).simulate(
+        q.q[plan.start:plan.start + plan.n_commands], plan.delays_s, 0.02, 0.02).executed
+    m = arm_metrics(ReferenceArm.from_commands(q, robot), executed, plan.start)
+    assert m.arm_rmse_mm == row["arm_rmse_mm"] and m.arm_max_dev_mm == row["arm_max_dev_mm"]
+    # a perfect link (the sent commands executed) gives exactly 0
+    perfect = arm_metrics(ReferenceArm.from_commands(q, robot),
+                          q.q[plan.start:plan.start + plan.n_commands], plan.start)
+    assert perfect.arm_rmse_mm == 0.0 and perfect.arm_max_dev_mm == 0.0
+    summary = summarise_controlled(result.rows)
+    for row in summary:
+        for key in ("arm_rmse_mm_mean", "arm_max_dev_mm_max", "arm_peak_accel",
+                    "command_peak_accel"):
+            assert np.isfinite(row[key])
+    assert all(r["arm_rmse_mm_mean"] > 0 for r in summary)
+
+
 def test_quick_demo_writes_a_complete_report(tmp_path):
     pytest.importorskip("matplotlib")
     from foreco.experiments.demo import DemoConfig, quick_config, run_demo

@@ -17,8 +17,9 @@ from foreco.experiments.metrics import joint_rmse_rad, max_deviation_mm, rmse_mm
 from foreco.experiments.sweep import (CellTask, LocalExecutor, SweepSpec, chunk_path,
                                       load_results, quick_spec, run_cell, run_sweep)
 
+ARM = ["arm_rmse_mm", "arm_max_dev_mm", "arm_peak_accel", "command_peak_accel"]
 METRICS = ["rmse_mm", "max_dev_mm", "joint_rmse_rad", "on_time_fraction", "late_fraction",
-           "lost_fraction", "longest_miss_run"]
+           "lost_fraction", "longest_miss_run", *ARM]
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +142,36 @@ def test_cell_rows_fractions_and_common_random_numbers(spec):
         for key in ("on_time_fraction", "late_fraction", "lost_fraction", "longest_miss_run",
                     "run_seed"):
             assert hold[key] == var[key]  # the same delays for every policy
+        for row in (hold, var):           # the arm error next to the command error
+            assert all(np.isfinite(row[k]) for k in ARM)
+        assert hold["arm_rmse_mm"] > 0 and hold["command_peak_accel"] > hold["arm_peak_accel"]
+
+
+def test_the_arm_error_is_a_full_servo_run_shared_by_every_policy(spec):
+    """One reference arm per segment, built once per context; a run's arm error equals the
+    servo run from scratch over its executed commands; a perfect link gives exactly 0."""
+    from foreco.channel import command_delays
+    from foreco.experiments.metrics import arm_error
+    from foreco.robot.servo import ServoModel
+
+    ctx = sw.sweep_context(spec)
+    assert len(ctx.arms) == len(ctx.segment_bounds)
+    assert sw.sweep_context(spec).arms[0] is ctx.arms[0]
+    perfect = arm_error([(arm, ctx.q[a:b], 0) for arm, (a, b) in zip(ctx.arms,
+                                                                     ctx.segment_bounds)])
+    assert perfect["arm_rmse_mm"] == 0.0 and perfect["arm_max_dev_mm"] == 0.0
+    model = sw.cell_model(spec, 25, 0.05, 0.6)
+    delays = command_delays(model, len(ctx.q), ctx.period_s, spec.queue_size, 0.0,
+                            np.random.default_rng(2))
+    executed = ctx.policies["hold"].simulate(ctx.q, delays, spec.deadline, ctx.period_s).executed
+    got = arm_error([(ctx.arms[0], executed, 0)], clip=ctx.limits)
+    servo = ServoModel(ctx.arms[0].config)
+    servo.reset(ctx.q[0])
+    q, _ = servo.run(executed)
+    dist = np.linalg.norm(ctx.forward_kinematics(q) - ctx.arms[0].xyz, axis=1)
+    assert got["arm_rmse_mm"] > 0
+    assert abs(got["arm_rmse_mm"] - np.sqrt(np.mean(dist ** 2)) * 1e3) <= 1e-9
+    assert abs(got["arm_max_dev_mm"] - dist.max() * 1e3) <= 1e-9
 
 
 def test_var_beats_hold_in_a_moderately_interfered_cell(spec):

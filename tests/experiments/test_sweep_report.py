@@ -14,8 +14,8 @@ pq = pytest.importorskip("pyarrow.parquet")
 pytest.importorskip("matplotlib")
 
 from foreco.errors import DataError, ForecoError  # noqa: E402
-from foreco.experiments.sweep_report import (cell_means, plot_heatmaps, read_results,  # noqa: E402
-                                             worst_cell_table, write_report)
+from foreco.experiments.sweep_report import (arm_table, cell_means, plot_heatmaps,  # noqa: E402
+                                             read_results, worst_cell_table, write_report)
 
 ROBOTS = (5, 15)
 T_IF = (0.001, 0.01, 0.1)
@@ -133,6 +133,33 @@ def test_write_report_writes_figure_and_table(tmp_path):
     assert "(100, 0.9)" in five  # hold's worst cell: t_if = 100 ms, p_if = 0.9
     assert "no forecasting (Hold)" in text and "FoReCo (VAR)" in text
     assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_the_arm_error_columns_are_averaged_and_reported(tmp_path):
+    folder = make_results(tmp_path / "res")
+    assert "## Arm error" not in write_report(folder).read_text()   # older results: no section
+    for path in sorted((folder / "chunks").glob("*.parquet")):
+        table = pq.read_table(path)
+        rmse = np.asarray(table.column("rmse_mm").to_pylist())
+        for name, values in (("arm_rmse_mm", 2 * rmse), ("arm_max_dev_mm", 5 * rmse),
+                             ("arm_peak_accel", np.full(rmse.size, 2.0)),
+                             ("command_peak_accel", 10 * rmse)):
+            table = table.append_column(name, pa.array(values))
+        pq.write_table(table, path)
+    means = cell_means(read_results(folder))
+    assert {"arm_rmse_mm_mean", "arm_max_dev_mm_mean", "arm_peak_accel_mean",
+            "command_peak_accel_mean"} <= set(means.column_names)
+    np.testing.assert_allclose(means.column("arm_rmse_mm_mean").to_numpy(),
+                               2 * means.column("rmse_mm_mean").to_numpy())
+    rows = arm_table(means)
+    assert [(r["policy"], r["robots"]) for r in rows] == [("hold", 5), ("hold", 15),
+                                                           ("var", 5), ("var", 15)]
+    hold5 = rows[0]
+    assert hold5["arm RMSE mm"] == pytest.approx(2 * hold5["RMSE mm"])
+    assert hold5["worst arm RMSE mm"] == pytest.approx(2 * 18 * 5)
+    assert hold5["arm peak accel"] == pytest.approx(2.0)
+    text = write_report(folder).read_text()
+    assert "## Arm error" in text and "| hold | 5 |" in text
 
 
 def test_plot_heatmaps_from_means_alone(tmp_path):

@@ -133,6 +133,16 @@ def test_step_after_a_one_second_hold_settles_in_finite_time():
     assert response.overshoot_rad > 0                         # a PID transient, as in the paper
 
 
+@pytest.mark.parametrize("step, seconds, overshoot_mrad", [(0.04, 1.24, 7.6), (0.1, 1.28, 13.7),
+                                                           (0.5, 1.52, 105.0)])
+def test_the_settling_times_the_docs_report(step, seconds, overshoot_mrad):
+    """docs/robots.md ("The servo model and the arm error") reports these next to the paper's
+    ~400 ms; a change to the servo's defaults must update that table."""
+    response = hold_step_response(step_rad=step, hold_s=1.0)
+    assert response.settling_time_s == pytest.approx(seconds, abs=1e-9)
+    assert response.overshoot_rad * 1e3 == pytest.approx(overshoot_mrad, rel=0.005)
+
+
 def test_hold_step_matches_an_explicit_run():
     servo = ServoModel()
     commands = np.zeros((250, 6))
@@ -234,9 +244,25 @@ def test_step_loop_equals_run(engine):
     commands = np.cumsum(rng.normal(0, 0.03, (300, 6)), axis=0)
     q_run, v_run = ServoModel(engine=engine).run(commands)
     servo = ServoModel(engine=engine)
-    states = [servo.step(c) for c in commands]
+    states, integrals = [], []
+    for c in commands:
+        states.append(servo.step(c))
+        integrals.append(servo.integral)
     np.testing.assert_array_equal(np.array([s.positions for s in states]), q_run)
     np.testing.assert_array_equal(np.array([s.velocities for s in states]), v_run)
+    # the batch run's integral states (what the arm error restarts its windows from)
+    batch = ServoModel(engine=engine)
+    q_i, v_i, i_run = batch.run(commands, return_integral=True)
+    np.testing.assert_array_equal(q_i, q_run)
+    np.testing.assert_array_equal(v_i, v_run)
+    np.testing.assert_array_equal(np.array(integrals), i_run)
+    np.testing.assert_array_equal(batch.integral, servo.integral)
+    # split runs continue where the previous one stopped
+    split = ServoModel(engine=engine)
+    parts = [split.run(commands[:120], return_integral=True),
+             split.run(commands[120:], return_integral=True)]
+    np.testing.assert_array_equal(np.vstack([p[2] for p in parts]), i_run)
+    np.testing.assert_array_equal(np.vstack([p[0] for p in parts]), q_run)
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
@@ -245,10 +271,10 @@ def test_numba_and_numpy_engines_agree_bit_for_bit():
     commands = np.cumsum(rng.normal(0, 0.05, (500, 6)), axis=0)
     for config in (ServoConfig(), ServoConfig(velocity_feedforward=False, integral_clamp=0.3),
                    ServoConfig(conditional_integration=False, ki=0.0)):
-        a = ServoModel(config, engine="numpy").run(commands)
-        b = ServoModel(config, engine="numba").run(commands)
-        np.testing.assert_array_equal(a[0], b[0])
-        np.testing.assert_array_equal(a[1], b[1])
+        a = ServoModel(config, engine="numpy").run(commands, return_integral=True)
+        b = ServoModel(config, engine="numba").run(commands, return_integral=True)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
 
 
 def test_thirty_seconds_run_quickly():

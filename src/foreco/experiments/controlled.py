@@ -37,7 +37,7 @@ from foreco.channel.losses import burst_losses
 from foreco.data.recording import as_segments, check_same_period
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
-from foreco.experiments.metrics import joint_rmse_rad, max_deviation_mm, rmse_mm
+from foreco.experiments.metrics import arm_error, joint_rmse_rad, max_deviation_mm, rmse_mm
 from foreco.experiments.progress import progress_bar
 from foreco.experiments.variants import Variant, as_variant, path_violations
 from foreco.forecast.base import Forecaster
@@ -199,8 +199,11 @@ class ControlledResult:
 
     Row keys: burst_len, run, segment, start, n_commands, bursts, policy, rmse_mm, max_dev_mm,
     joint_rmse_rad, lost, forecast, hold, stopped, rejoin, violations (slots outside the
-    robot's position, velocity or acceleration limits), peak_accel (largest joint acceleration,
-    rad/s^2).
+    robot's position, velocity or acceleration limits), peak_accel (largest joint acceleration
+    of the executed commands, rad/s^2), and the arm error through the servo model
+    (:mod:`foreco.robot.arm`): arm_rmse_mm, arm_max_dev_mm (the servo-driven arm's end
+    effector against the arm following the sent commands), arm_peak_accel (the arm's largest
+    joint acceleration) and command_peak_accel (the commands', = peak_accel).
 
     Attributes
     ----------
@@ -275,6 +278,7 @@ def run_controlled(test: Trajectory | Sequence[Trajectory],
     margin = max(v.forecaster.history_length for v in variants.values())
     deadline = period if config.deadline_s is None else config.deadline_s
     plans, notes = plan_controlled([len(s) for s in segments], n_run, config, margin)
+    arm = _ReferenceArms(segments, robot, fk, limits, period)
     rows = []
     for plan in progress_bar(plans, "controlled runs", show_progress):
         seg_q = segments[plan.segment].q
@@ -300,12 +304,41 @@ def run_controlled(test: Trajectory | Sequence[Trajectory],
                 "rejoin": result.count(Status.REJOIN),
                 "violations": path_violations(path, limits, period),
                 "peak_accel": float(accel),
+                **arm.error(plan, result.executed),
             })
     return ControlledResult(config, rows, plans, notes, period, len(segments))
 
 
+class _ReferenceArms:
+    """The servo-driven arm following each segment's sent commands, built on first use and
+    shared by every run and policy in that segment (:class:`foreco.robot.arm.ReferenceArm`)."""
+
+    def __init__(self, segments: Sequence[Trajectory], robot: Any, fk: Any,
+                 limits: JointLimits, period: float) -> None:
+        from foreco.robot.arm import arm_servo_config
+
+        self.segments = segments
+        self.fk = fk
+        lower, upper, velocity, _ = limits.arrays()
+        # the servo's velocity limits are the robot's URDF ones (the limits' for a bare FK);
+        # a diverged forecast is executed clipped into the position limits of the experiment
+        self.config = (arm_servo_config(robot, period, segments[0].n_joints) if robot is not None
+                       else arm_servo_config(period_s=period, max_velocity=velocity))
+        self.clip = (lower, upper)
+        self.arms: dict[int, Any] = {}
+
+    def error(self, plan: ControlledRun, executed: np.ndarray) -> dict[str, float]:
+        from foreco.robot.arm import ReferenceArm
+
+        if plan.segment not in self.arms:
+            self.arms[plan.segment] = ReferenceArm.from_commands(
+                self.segments[plan.segment].q, config=self.config, forward_kinematics=self.fk)
+        return arm_error([(self.arms[plan.segment], executed, plan.start)], clip=self.clip)
+
+
 def summarise_controlled(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Mean and spread of RMSE and max deviation per (burst length, policy)."""
+    """Mean and spread of RMSE and max deviation per (burst length, policy), and the arm
+    error's (mean arm RMSE, largest arm deviation and peak accelerations)."""
     out = []
     # burst lengths ascending, policies in the order they ran
     keys = sorted(dict.fromkeys((r["burst_len"], r["policy"]) for r in rows),
@@ -321,7 +354,22 @@ def summarise_controlled(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "rmse_mm_p95": float(np.percentile(rmse, 95)),
                     "max_dev_mm_mean": float(dev.mean()), "max_dev_mm_max": float(dev.max()),
                     "violations": int(sum(r.get("violations", 0) for r in sel)),
-                    "peak_accel": float(max(r.get("peak_accel", 0.0) for r in sel))})
+                    "peak_accel": float(max(r.get("peak_accel", 0.0) for r in sel)),
+                    **_arm_summary(sel)})
+    return out
+
+
+def _arm_summary(sel: list[dict[str, Any]]) -> dict[str, float]:
+    """Mean arm RMSE, largest arm deviation, peak arm and command accelerations of ``sel``
+    (NaN where the rows have no arm error)."""
+    def values(key: str) -> np.ndarray:
+        return np.array([r.get(key, np.nan) for r in sel], dtype=float)
+
+    out = {"arm_rmse_mm_mean": float(np.mean(values("arm_rmse_mm")))}
+    for key, name in (("arm_max_dev_mm", "arm_max_dev_mm_max"),
+                      ("arm_peak_accel", "arm_peak_accel"),
+                      ("command_peak_accel", "command_peak_accel")):
+        out[name] = float(np.max(values(key)))
     return out
 
 

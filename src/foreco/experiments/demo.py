@@ -29,7 +29,7 @@ from foreco.experiments.controlled import (ControlledConfig, ControlledResult, r
                                            summarise_controlled, worst_run)
 from foreco.experiments.datasets import DatasetConfig, operator_datasets
 from foreco.experiments.report import atomic_write_text, markdown_table
-from foreco.experiments.variants import build_variants
+from foreco.experiments.variants import build_variants, calibration_split
 
 
 @dataclass(frozen=True)
@@ -41,8 +41,8 @@ class DemoConfig:
     controlled: ControlledConfig = field(default_factory=ControlledConfig)
     #: variants of the controlled experiment: a forecaster (at its accuracy-selected R; models
     #: outside the accuracy experiment take VAR's R) and optional policy switches
-    policies: tuple[str, ...] = ("hold", "ma", "var", "cv", "kalman", "es", "online_var",
-                                 "var+fade", "var+limits", "var+fade+limits",
+    policies: tuple[str, ...] = ("hold", "ma", "var", "var+auto", "cv", "kalman", "es",
+                                 "online_var", "var+fade", "var+limits", "var+fade+limits",
                                  "var+fade+limits+rejoin", "var+piggyback")
     robot: str = "niryo_one"
     #: a user's recording (file or LeRobot folder) instead of the synthetic operators: split by
@@ -122,7 +122,8 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     limits = _demo_limits(config, robot, train, controlled_test)
     policies = build_variants(config.policies, lambda name: build_model(
         name, best.get(name, best.get("var", 5))).fit(train), robot,
-        {"limits": limits.to_mapping()} if limits is not None else None)
+        {"limits": limits.to_mapping()} if limits is not None else None,
+        validation=calibration_split(train))
     controlled = run_controlled(controlled_test, policies, robot.forward_kinematics,
                                 config.controlled, show_progress, limits=limits)
     meta = provenance(config)

@@ -37,7 +37,8 @@ from foreco.experiments.controlled import (ControlledConfig, run_controlled,
                                            summarise_controlled)
 
 #: policy switch sets tried on top of the chosen forecasters
-SWITCH_SETS = ("fade", "limits", "fade+limits", "fade+limits+rejoin", "resync", "piggyback")
+SWITCH_SETS = ("auto", "fade", "limits", "fade+limits", "fade+limits+rejoin", "resync",
+               "piggyback")
 #: switch sets that need an optional library (ruckig for rejoin)
 _NEEDS = {"rejoin": "ruckig", "es": "statsmodels", "seq2seq": "torch"}
 
@@ -181,10 +182,13 @@ def wifi_rows(config: EvaluateConfig, test: Sequence[Any], variants: dict[str, A
     return rows, list(result.notes)
 
 
-def mean_rmse_by(rows: list[dict[str, Any]], key: str) -> dict[tuple[str, str], float]:
+def mean_rmse_by(rows: list[dict[str, Any]], key: str,
+                 column: str = "rmse_mm") -> dict[tuple[str, str], float]:
+    """Mean of ``column`` (default the command RMSE; e.g. ``"arm_rmse_mm"``) per
+    ``(row[key], policy)``, NaN where the rows lack it."""
     out: dict[tuple[str, str], list[float]] = {}
     for r in rows:
-        out.setdefault((str(r[key]), r["policy"]), []).append(r["rmse_mm"])
+        out.setdefault((str(r[key]), r["policy"]), []).append(r.get(column, np.nan))
     return {k: float(np.mean(v)) for k, v in out.items()}
 
 
@@ -253,11 +257,12 @@ def _synthetic_baseline(config: EvaluateConfig, robot: Any, test: list[Any], fk:
 
 def _fit_all(labels: Sequence[str], train: list[Any], best: dict[str, int], robot: Any,
              options: dict[str, Any] | None) -> dict[str, Any]:
-    from foreco.experiments.variants import build_variants
+    from foreco.experiments.variants import build_variants, calibration_split
 
     default = best.get("var", 5)
     return build_variants(tuple(labels), lambda name: build_model(
-        name, best.get(name, default)).fit(train), robot, options)
+        name, best.get(name, default)).fit(train), robot, options,
+        validation=calibration_split(train))
 
 
 def _fit_notes(variants: dict[str, Any]) -> list[str]:

@@ -35,10 +35,17 @@ def _scenario_tables(evaluation: Any) -> tuple[list[dict[str, Any]], list[dict[s
                          "RMSE mm": r["rmse_mm_mean"], "p95 mm": r["rmse_mm_p95"],
                          "max dev mm": r["max_dev_mm_max"],
                          "/ hold": r["rmse_mm_mean"] / hold if hold > 0 else 1.0,
-                         "violations": r["violations"]})
+                         "violations": r["violations"],
+                         "arm RMSE mm": r.get("arm_rmse_mm_mean", np.nan),
+                         "arm max dev mm": r.get("arm_max_dev_mm_max", np.nan),
+                         "arm peak accel": r.get("arm_peak_accel", np.nan),
+                         "cmd peak accel": r.get("command_peak_accel", np.nan)})
     from foreco.experiments.evaluate import mean_rmse_by
 
     means = mean_rmse_by(evaluation.wifi, "level")
+    arm = {column: mean_rmse_by(evaluation.wifi, "level", column)
+           for column in ("arm_rmse_mm", "arm_max_dev_mm", "arm_peak_accel",
+                          "command_peak_accel")}
     wifi_rows = []
     for level in dict.fromkeys(r["level"] for r in evaluation.wifi):
         missed = float(np.mean([r["missed_share"] for r in evaluation.wifi
@@ -47,7 +54,11 @@ def _scenario_tables(evaluation: Any) -> tuple[list[dict[str, Any]], list[dict[s
         for (name, policy), value in means.items():
             if name == level:
                 wifi_rows.append({"level": level, "missed": missed, "policy": policy,
-                                  "RMSE mm": value, "/ hold": value / hold if hold > 0 else 1.0})
+                                  "RMSE mm": value, "/ hold": value / hold if hold > 0 else 1.0,
+                                  "arm RMSE mm": arm["arm_rmse_mm"][(name, policy)],
+                                  "arm max dev mm": arm["arm_max_dev_mm"][(name, policy)],
+                                  "arm peak accel": arm["arm_peak_accel"][(name, policy)],
+                                  "cmd peak accel": arm["command_peak_accel"][(name, policy)]})
     return ctl_rows, wifi_rows
 
 
@@ -200,6 +211,15 @@ def write_outputs(run_dir: Path, evaluation: Any, variants: dict[str, Any], test
     return atomic_write_text(run_dir / "report.md", text)
 
 
+#: what the arm columns of the scenario tables are
+_ARM_TEXT = ("RMSE, max dev and violations are the executed *commands'* (through forward "
+             "kinematics); the arm columns drive the servo model (`foreco.robot.servo`: a PID "
+             "with the robot's URDF velocity limits and 2 rad/s^2) with the executed commands "
+             "and compare its end effector with the servo-driven arm following the sent "
+             "commands (`foreco.robot.arm`): arm RMSE and max dev in mm, arm peak accel the "
+             "arm's largest joint acceleration and cmd peak accel the commands' (rad/s^2).")
+
+
 def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: list,
             wifi_rows: list, test: list[Any], policy_json: dict[str, Any],
             model_file: str, agent_file: str) -> str:
@@ -246,7 +266,9 @@ def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: lis
         f"commands per run (fewer where a segment has no room: see the notes), at the data's "
         f"period; every policy sees the same runs. Violations: slots whose executed command "
         f"breaks the position, velocity or acceleration limits (the robot's URDF limits "
-        f"widened to this recording's envelope), as finite differences at the period.\n",
+        f"widened to this recording's envelope), as finite differences at the period. "
+        f"{_ARM_TEXT} Here: mean arm RMSE, largest arm deviation and peak accelerations over "
+        f"the runs.\n",
         markdown_table(ctl_rows, digits=3),
     ]
     if "controlled" in fig:
@@ -256,7 +278,7 @@ def _report(evaluation: Any, meta: dict[str, Any], elapsed: float, ctl_rows: lis
         f"{c.wifi_repetitions} delay draws per level through the 802.11g model and the AP queue "
         f"(Q = {c.queue_size}) at the data's period; deadline "
         f"{'one period' if c.deadline_s is None else f'{c.deadline_s * 1e3:g} ms'}; RMSE pools "
-        "every test segment.\n",
+        "every test segment. The arm columns as above, means over the draws.\n",
         markdown_table(wifi_rows, digits=3),
         "## Every variant against Hold\n",
         "Ratio of mean RMSE to Hold's per scenario (below 1 is better than the stock robot); "

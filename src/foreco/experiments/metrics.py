@@ -1,6 +1,9 @@
-"""Trajectory metrics: end-effector RMSE and max deviation (mm), joint RMSE, miss runs."""
+"""Trajectory metrics: end-effector RMSE and max deviation (mm), joint RMSE, miss runs, and
+the arm error through the servo model (:func:`arm_error`)."""
 
 from __future__ import annotations
+
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -31,3 +34,29 @@ def longest_run(mask: np.ndarray) -> int:
     padded = np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]])
     edges = np.flatnonzero(np.diff(padded))
     return int((edges[1::2] - edges[::2]).max()) if edges.size else 0
+
+
+def arm_error(parts: Iterable[tuple[Any, np.ndarray, int]],
+              clip: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, float]:
+    """The arm-error columns of one run (:data:`foreco.robot.arm.ARM_COLUMNS`).
+
+    Parameters
+    ----------
+    parts : iterable of (ReferenceArm, ndarray of shape (n, d), int)
+        Each part of the run (a segment): the arm following its sent stream, the commands
+        executed there and the slot of the sent stream where they start. The RMSE pools
+        every part's slots; the maxima are over all of them.
+    clip : (lower, upper), optional
+        Joint position limits the arm executes a differing command clipped into.
+
+    Returns
+    -------
+    dict
+        ``arm_rmse_mm``, ``arm_max_dev_mm`` (the servo-driven arm's end effector against the
+        one following the sent commands, mm), ``arm_peak_accel`` (rad/s^2, the executed
+        arm's joints) and ``command_peak_accel`` (rad/s^2, the executed commands').
+    """
+    from foreco.robot.arm import arm_metrics, pool_arm_metrics
+
+    return pool_arm_metrics(arm_metrics(reference, executed, offset, clip=clip)
+                            for reference, executed, offset in parts).columns()

@@ -36,6 +36,12 @@ clipped into its joint limits, and ``clipped_fraction`` reports how often that w
 Speed: the executed trajectory equals the ideal one except at missed slots, so the forward
 kinematics of the ideal trajectory is computed once per process and only missed rows are
 pushed through the kinematics: ``rmse = sqrt(sum_missed |p_exec - p_ideal|^2 / T)``.
+
+Arm error: next to the command error each row has ``arm_rmse_mm``, ``arm_max_dev_mm``,
+``arm_peak_accel`` and ``command_peak_accel`` (:mod:`foreco.robot.arm`): the servo-driven arm
+executing the commands against the arm following the sent ones. The reference arm of every
+test segment is computed once per process (:attr:`SweepContext.arms`) and shared by every cell,
+repetition and policy; a run integrates the servo only in the windows where it leaves it.
 """
 
 from __future__ import annotations
@@ -51,7 +57,7 @@ import numpy as np
 
 from foreco.config import config_hash, config_to_dict
 from foreco.errors import ConfigError
-from foreco.experiments.metrics import longest_run
+from foreco.experiments.metrics import arm_error, longest_run
 from foreco.experiments.sweep_data import (SYNTHETIC_PERIOD_S, SweepData, describe_data,
                                            load_sweep_data)
 # the results store, re-exported: ``sweep.load_results(folder)`` etc. as before
@@ -361,6 +367,8 @@ class SweepContext:
     period_s: float = SYNTHETIC_PERIOD_S
     bounds: tuple[int, ...] = ()
     notes: tuple[str, ...] = ()
+    #: the servo-driven arm following each segment's commands (foreco.robot.arm.ReferenceArm)
+    arms: tuple[Any, ...] = ()
 
     @property
     def segment_bounds(self) -> list[tuple[int, int]]:
@@ -429,13 +437,28 @@ def make_context(test: Any, policies: dict[str, Any], robot: Any = "niryo_one",
                           f"({', '.join(segments[0].joint_names)})")
     q = np.ascontiguousarray(np.concatenate([s.q for s in segments]), dtype=np.float64)
     edges = tuple(int(e) for e in np.concatenate([[0], np.cumsum([len(s) for s in segments])]))
+    arms = _reference_arms(segments, robot, fk, limits, float(period))
     return SweepContext(q, np.asarray(fk(q)), variants, fk, bounds_q, limits, float(period),
-                        edges, tuple(notes))
+                        edges, tuple(notes), arms)
+
+
+def _reference_arms(segments: Sequence[Any], robot: Any, fk: Any, limits: Any,
+                    period: float) -> tuple[Any, ...]:
+    """The reference arm of every segment: the robot's URDF velocity limits drive the servo
+    (the limits' velocities for a bare forward-kinematics callable)."""
+    from foreco.robot.arm import ReferenceArm, arm_servo_config
+
+    if hasattr(robot, "forward_kinematics"):
+        config = arm_servo_config(robot, period, segments[0].n_joints)
+    else:
+        config = arm_servo_config(period_s=period, max_velocity=limits.arrays()[2])
+    return tuple(ReferenceArm.from_commands(s.q, config=config, forward_kinematics=fk)
+                 for s in segments)
 
 
 def _build_context(spec: SweepSpec) -> SweepContext:
     from foreco.experiments.accuracy import build_model
-    from foreco.experiments.variants import build_variants
+    from foreco.experiments.variants import build_variants, calibration_split
     from foreco.robot import load_robot
 
     data = sweep_data(spec)
@@ -456,7 +479,7 @@ def _build_context(spec: SweepSpec) -> SweepContext:
     options = None if limits is None else {"limits": limits.to_mapping()}
     policies = build_variants(spec.policies, lambda name: loaded[name] if name in loaded
                               else build_model(name, spec.resolved_lags).fit(fit_on), robot,
-                              options)
+                              options, validation=calibration_split(train))
     return make_context(test, policies, robot, limits, notes=notes)
 
 
@@ -598,6 +621,8 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
             metrics["limit_violations"] = sum(
                 limit_violations(executed[a:b], ctx.q[a], ctx.joint_limits, period)
                 for a, b in parts)
+            metrics.update(arm_error(((arm, executed[a:b], 0) for arm, (a, b)
+                                      in zip(ctx.arms, parts)), clip=ctx.limits))
             rows.append({"cell_index": ci, "robots": robots, "t_if_s": t_if, "p_if": p_if,
                          "repetition": rep, "policy": name, **metrics, "run_seed": k,
                          "seed": spec.seed, "config_hash": key, "foreco_version": __version__})

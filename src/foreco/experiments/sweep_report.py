@@ -24,8 +24,8 @@ from foreco.errors import DataError
 from foreco.fileio import atomic_write_bytes, atomic_write_text
 from foreco.experiments.report import markdown_table
 
-__all__ = ["REQUIRED_COLUMNS", "policy_display_name", "read_results", "read_spec", "cell_means",
-           "plot_heatmaps", "worst_cell_table", "write_report"]
+__all__ = ["ARM_COLUMNS", "REQUIRED_COLUMNS", "arm_table", "policy_display_name", "read_results",
+           "read_spec", "cell_means", "plot_heatmaps", "worst_cell_table", "write_report"]
 
 #: Columns a results chunk must have (name -> kind), as the sweep writes them.
 REQUIRED_COLUMNS: dict[str, str] = {
@@ -36,6 +36,8 @@ REQUIRED_COLUMNS: dict[str, str] = {
     "foreco_version": "str",
 }
 CELL_KEYS = ("policy", "robots", "t_if_s", "p_if")
+#: the arm error's columns (foreco.robot.arm), averaged per cell when a chunk has them
+ARM_COLUMNS = ("arm_rmse_mm", "arm_max_dev_mm", "arm_peak_accel", "command_peak_accel")
 _DISPLAY = {"hold": "no forecasting (Hold)", "var": "FoReCo (VAR)"}
 _ORDER = ("hold", "var")
 
@@ -143,28 +145,77 @@ def cell_means(table: Any) -> Any:
     ----------
     table : pyarrow.Table
         Result rows (see :data:`REQUIRED_COLUMNS`; only the cell keys and ``rmse_mm`` are used,
-        plus ``max_dev_mm`` when present).
+        plus ``max_dev_mm`` and the :data:`ARM_COLUMNS` when present).
 
     Returns
     -------
     pyarrow.Table
-        Columns ``policy, robots, t_if_s, p_if, rmse_mm_mean, n`` (and ``max_dev_mm_mean``),
-        one row per (policy, robots, t_if_s, p_if), sorted by those keys.
+        Columns ``policy, robots, t_if_s, p_if, rmse_mm_mean, n`` (and ``max_dev_mm_mean``,
+        ``arm_rmse_mm_mean`` ...), one row per (policy, robots, t_if_s, p_if), sorted by those
+        keys.
     """
     missing = [c for c in (*CELL_KEYS, "rmse_mm") if c not in table.column_names]
     if missing:
         raise DataError(f"result table lacks the columns {missing} (it has {table.column_names})")
     aggregations = [("rmse_mm", "mean"), ("rmse_mm", "count")]
-    if "max_dev_mm" in table.column_names:
-        aggregations.append(("max_dev_mm", "mean"))
+    optional = [c for c in ("max_dev_mm", *ARM_COLUMNS) if c in table.column_names]
+    aggregations += [(c, "mean") for c in optional]
     grouped = table.group_by(list(CELL_KEYS), use_threads=False).aggregate(aggregations)
     grouped = grouped.rename_columns(["n" if name == "rmse_mm_count" else name
                                       for name in grouped.column_names])
     grouped = grouped.sort_by([(key, "ascending") for key in CELL_KEYS])
-    columns = [*CELL_KEYS, "rmse_mm_mean", "n"]
-    if "max_dev_mm_mean" in grouped.column_names:
-        columns.append("max_dev_mm_mean")
+    columns = [*CELL_KEYS, "rmse_mm_mean", "n", *(f"{c}_mean" for c in optional)]
     return grouped.select(columns)
+
+
+def arm_table(means: Any) -> list[dict[str, Any]]:
+    """Per policy and robot count: the command and the arm error over the cells.
+
+    Parameters
+    ----------
+    means : pyarrow.Table
+        Output of :func:`cell_means` with the arm columns.
+
+    Returns
+    -------
+    list of dict
+        ``policy, robots``, the mean over cells of the cell means of the command RMSE and the
+        arm RMSE (mm), the worst cell's arm RMSE and arm max dev (mm), and the largest cell
+        means of the arm's and the commands' peak acceleration (rad/s^2); empty when the
+        results have no arm columns (written before they existed).
+    """
+    names = means.column_names if hasattr(means, "column_names") else list(means)
+    if "arm_rmse_mm_mean" not in names:
+        return []
+    data = {n: (means.column(n).to_pylist() if hasattr(means, "column") else list(means[n]))
+            for n in names}
+
+    def column(name: str) -> np.ndarray:
+        return np.array([np.nan if v is None else v for v in data[name]], dtype=float)
+
+    policy = np.asarray(data["policy"], dtype=object)
+    robots = np.asarray(data["robots"], dtype=np.int64)
+    cols = {n: column(f"{n}_mean") for n in ("rmse_mm", *ARM_COLUMNS)}
+    if not np.isfinite(cols["arm_rmse_mm"]).any():
+        return []
+    rows = []
+    for p in _ordered_policies(policy.tolist()):
+        for r in np.unique(robots):
+            sel = (policy == p) & (robots == r)
+
+            def stat(fn: Any, name: str) -> float:
+                values = cols[name][sel]
+                values = values[np.isfinite(values)]
+                return float(fn(values)) if values.size else math.nan
+
+            rows.append({"policy": p, "robots": int(r),
+                         "RMSE mm": stat(np.mean, "rmse_mm"),
+                         "arm RMSE mm": stat(np.mean, "arm_rmse_mm"),
+                         "worst arm RMSE mm": stat(np.max, "arm_rmse_mm"),
+                         "worst arm max dev mm": stat(np.max, "arm_max_dev_mm"),
+                         "arm peak accel": stat(np.max, "arm_peak_accel"),
+                         "cmd peak accel": stat(np.max, "command_peak_accel")})
+    return rows
 
 
 def _as_columns(means: Any) -> dict[str, np.ndarray]:
@@ -418,6 +469,23 @@ def _data_lines(folder: Path) -> list[str]:
     return lines
 
 
+def _arm_lines(means: Any) -> list[str]:
+    """The "Arm error" section (empty for results without the arm columns)."""
+    rows = arm_table(means)
+    if not rows:
+        return []
+    return ["## Arm error", "",
+            "The RMSE above is the executed *commands'* error through forward kinematics. The "
+            "arm error drives the servo model (`foreco.robot.servo`: a PID with the robot's "
+            "URDF velocity limits and 2 rad/s^2) with the executed commands and compares its "
+            "end effector with the servo-driven arm that follows the sent commands "
+            "(`foreco.robot.arm`). Per policy and robot count, over the cells of the grid: the "
+            "mean of the cell means of both RMSEs, the worst cell's mean arm RMSE and arm max "
+            "deviation (mm), and the largest cell mean of the arm's and of the commands' peak "
+            "joint acceleration (rad/s^2).", "",
+            markdown_table(rows, digits=3), ""]
+
+
 def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "var") -> Path:
     """Write ``heatmaps.png`` and ``report.md`` into a sweep results folder.
 
@@ -510,6 +578,7 @@ def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "v
         "",
         "![mean RMSE heatmaps](heatmaps.png)",
         "",
+        *_arm_lines(means),
         "## Spec",
         "",
         "```json",

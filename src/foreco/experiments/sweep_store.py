@@ -31,7 +31,9 @@ def _schema(spec_text: str):
               ("joint_rmse_rad", pa.float64()), ("on_time_fraction", pa.float64()),
               ("late_fraction", pa.float64()), ("lost_fraction", pa.float64()),
               ("longest_miss_run", pa.int64()), ("clipped_fraction", pa.float64()),
-              ("limit_violations", pa.int64()), ("run_seed", pa.int64()), ("seed", pa.int64()),
+              ("limit_violations", pa.int64()), ("arm_rmse_mm", pa.float64()),
+              ("arm_max_dev_mm", pa.float64()), ("arm_peak_accel", pa.float64()),
+              ("command_peak_accel", pa.float64()), ("run_seed", pa.int64()), ("seed", pa.int64()),
               ("config_hash", pa.string()), ("foreco_version", pa.string())]
     return pa.schema(fields, metadata={SPEC_METADATA_KEY: spec_text.encode()})
 
@@ -92,7 +94,9 @@ def require_pyarrow() -> None:
 
 
 def load_results(output_dir: str | Path):
-    """Every finished cell as one ``pyarrow.Table``, in cell order (spec in the metadata)."""
+    """Every finished cell as one ``pyarrow.Table``, in cell order (spec in the metadata).
+
+    Chunks written before a column existed (the arm error's) have nulls in it."""
     require_pyarrow()
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -100,7 +104,7 @@ def load_results(output_dir: str | Path):
     files = sorted((Path(output_dir) / "chunks").glob("cell-*.parquet"))
     if not files:
         raise FileNotFoundError(f"no sweep results under {str(output_dir)!r}/chunks")
-    return pa.concat_tables([pq.read_table(f) for f in files])
+    return pa.concat_tables([pq.read_table(f) for f in files], promote_options="default")
 
 
 def load_spec(output_dir: str | Path) -> Any:

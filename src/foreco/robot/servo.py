@@ -468,19 +468,24 @@ class ServoModel:
             return JointState(q[0], v[0])
         return self.state
 
-    def run(self, commands: Any) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, commands: Any, *, return_integral: bool = False) -> tuple[np.ndarray, ...]:
         """Execute a command stream, one command per period.
 
         Parameters
         ----------
         commands : array_like of shape (T, d)
             Command ``k`` is the set-point during period ``k`` (zero-order hold).
+        return_integral : bool
+            Also return the PID integral states (the third component of the servo's state,
+            which :class:`foreco.robot.arm.ReferenceArm` restarts windows from).
 
         Returns
         -------
         positions, velocities : ndarray of shape (T, d)
             Row ``k`` is the state at the end of period ``k``, i.e. ``(k + 1) * period_s``
             after the first command took effect. The servo's state advances accordingly.
+        integrals : ndarray of shape (T, d)
+            Only with ``return_integral``: the integrals ``I`` at the same instants.
 
         Raises
         ------
@@ -501,10 +506,10 @@ class ServoModel:
             raise DataError(f"'commands' row {row}, column {col} is not finite: "
                             f"{array[row, col]!r}")
         previous = np.vstack([self._r[None, :], array[:-1]])
-        positions, velocities = self._advance(array, self._command_rate(array, previous),
-                                              self._p.substeps)
+        states = self._advance(array, self._command_rate(array, previous), self._p.substeps,
+                               record_integral=bool(return_integral))
         self._r = array[-1].copy()
-        return positions, velocities
+        return states if return_integral else states[:2]
 
     # ------------------------------------------------------------------ internals
     def _command_rate(self, command: np.ndarray, previous: np.ndarray) -> np.ndarray:
@@ -520,9 +525,10 @@ class ServoModel:
             raise ConfigError(f"'dt' must be a whole multiple of 'step_s' ({h!r}), got {dt!r}")
         return int(n)
 
-    def _advance(self, setpoints: np.ndarray, rates: np.ndarray,
-                 substeps: int) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate ``substeps`` internal steps per row of ``setpoints``; updates the state."""
+    def _advance(self, setpoints: np.ndarray, rates: np.ndarray, substeps: int,
+                 record_integral: bool = False) -> tuple[np.ndarray, ...]:
+        """Integrate ``substeps`` internal steps per row of ``setpoints``; updates the state.
+        Returns ``(positions, velocities)``, and the integrals with ``record_integral``."""
         p = self._p
         args = (np.ascontiguousarray(setpoints), np.ascontiguousarray(rates), int(substeps),
                 float(self.config.step_s),
@@ -531,8 +537,9 @@ class ServoModel:
         q, v, integ = self._q.copy(), self._v.copy(), self._i.copy()
         out_q = np.empty(setpoints.shape)
         out_v = np.empty(setpoints.shape)
-        servo_kernel(self.engine)(*args, q, v, integ, out_q, out_v, np.empty((0, self.n_joints)))
+        out_i = np.empty(setpoints.shape if record_integral else (0, self.n_joints))
+        servo_kernel(self.engine)(*args, q, v, integ, out_q, out_v, out_i)
         self._q, self._v, self._i = q, v, integ
-        return out_q, out_v
+        return (out_q, out_v, out_i) if record_integral else (out_q, out_v)
 
 
