@@ -193,6 +193,38 @@ def test_a_calibrated_auto_policy_runs_in_the_kernel():
     run_three(q, lossy_delays(rng, len(q), PERIOD, 0.2, 4, 70, 2), forecaster, PERIOD, policy)
 
 
+def test_a_jammed_link_approaches_the_commands_that_get_through():
+    """With 95 % of the commands lost the limits cannot reach a real command in its slot; the
+    misses after it keep closing the gap (``_approach``), in both forms."""
+    calibrate = pytest.importorskip("foreco.recovery.calibrate").calibrate
+    from foreco.data.synthetic import synthetic_operator
+
+    forecaster = VAR(lags=5).fit(synthetic_operator("experienced", 6000, seed=11))
+    policy = calibrate(forecaster, synthetic_operator("experienced", 3000, seed=12))
+    q = np.asarray(synthetic_operator("inexperienced", 3000, seed=14).q)
+    rng = np.random.default_rng(4)
+    delays = np.where(rng.random(len(q)) < 0.95, np.inf, 0.0)
+    executed = run_three(q, delays, forecaster, PERIOD, policy).executed
+    # a miss right after an unreached real command closes the gap to it (largest joint
+    # error; a joint already there may drift by what the acceleration limit cannot stop)
+    real = np.flatnonzero(np.isfinite(delays))
+    closer = farther = 0
+    for i in real[:-1]:
+        if i + 2 < len(q) and np.isinf(delays[i + 1]) and not np.array_equal(executed[i], q[i]):
+            before = np.max(np.abs(executed[i] - q[i]))
+            after = np.max(np.abs(executed[i + 1] - q[i]))
+            closer += int(after < before)
+            farther += int(after > before + 1e-6)
+    assert closer > 10 and farther <= closer // 10
+    hold = simulate_detailed(q, delays, Hold().fit(TRAIN), PERIOD).executed
+    auto_err = np.sqrt(np.mean((executed - q) ** 2))
+    hold_err = np.sqrt(np.mean((hold - q) ** 2))
+    # in command space a stream that keeps the limits lags Hold's jumps (1.66x here; it was
+    # 4x before the approach); the arm, whose servo cannot jump either, is scored in
+    # tests/experiments
+    assert auto_err <= 2.0 * hold_err
+
+
 def test_zero_loss_in_the_kernel():
     """A perfect link executes every command as sent, whatever the switches."""
     q = streams("beyond", 400, 4)

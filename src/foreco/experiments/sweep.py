@@ -153,7 +153,7 @@ class SweepSpec:
     p_if: tuple[float, ...] = _DEFAULT_P_IF
     repetitions: int = 40
     profile: str = "802.11g"
-    policies: tuple[str, ...] = ("hold", "var")
+    policies: tuple[str, ...] = ("hold", "var", "var+fade", "var+auto")
     lags: int | None = None
     deadline_s: float | None = None
     queue_size: int = 10
@@ -369,6 +369,9 @@ class SweepContext:
     notes: tuple[str, ...] = ()
     #: the servo-driven arm following each segment's commands (foreco.robot.arm.ReferenceArm)
     arms: tuple[Any, ...] = ()
+    #: per segment, the limit-violation count of a run, computed only where it differs from
+    #: the sent commands (foreco.experiments.variants.ViolationCounter)
+    violations: tuple[Any, ...] = ()
 
     @property
     def segment_bounds(self) -> list[tuple[int, int]]:
@@ -438,8 +441,12 @@ def make_context(test: Any, policies: dict[str, Any], robot: Any = "niryo_one",
     q = np.ascontiguousarray(np.concatenate([s.q for s in segments]), dtype=np.float64)
     edges = tuple(int(e) for e in np.concatenate([[0], np.cumsum([len(s) for s in segments])]))
     arms = _reference_arms(segments, robot, fk, limits, float(period))
+    from foreco.experiments.variants import ViolationCounter
+
+    counters = tuple(ViolationCounter(q[a:b], q[a], limits, float(period))
+                     for a, b in zip(edges[:-1], edges[1:]))
     return SweepContext(q, np.asarray(fk(q)), variants, fk, bounds_q, limits, float(period),
-                        edges, tuple(notes), arms)
+                        edges, tuple(notes), arms, counters)
 
 
 def _reference_arms(segments: Sequence[Any], robot: Any, fk: Any, limits: Any,
@@ -591,7 +598,6 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
     """
     from foreco import __version__
     from foreco.channel import command_delays
-    from foreco.experiments.variants import limit_violations
 
     ci = int(cell_index)
     robots, t_if, p_if = spec.cell(ci)
@@ -619,8 +625,7 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
                                   ctx.forward_kinematics, ctx.limits)
             metrics["longest_miss_run"] = longest  # inside a segment, never across a join
             metrics["limit_violations"] = sum(
-                limit_violations(executed[a:b], ctx.q[a], ctx.joint_limits, period)
-                for a, b in parts)
+                count(executed[a:b]) for count, (a, b) in zip(ctx.violations, parts))
             metrics.update(arm_error(((arm, executed[a:b], 0) for arm, (a, b)
                                       in zip(ctx.arms, parts)), clip=ctx.limits))
             rows.append({"cell_index": ci, "robots": robots, "t_if_s": t_if, "p_if": p_if,

@@ -180,12 +180,13 @@ class ViolationCounter:
         self.base = int(np.count_nonzero(self.flags))
 
     def __call__(self, executed: np.ndarray) -> int:
-        changed = np.flatnonzero(np.any(executed != self.sent, axis=1))
-        if changed.size == 0:
+        changed = np.any(executed != self.sent, axis=1)
+        if not changed.any():
             return self.base
-        n = len(self.sent)
-        at = np.unique(np.concatenate([changed, changed + 1, changed + 2]))
-        at = at[at < n]
+        affected = changed.copy()           # a slot's differences read the two before it
+        affected[1:] |= changed[:-1]
+        affected[2:] |= changed[:-2]
+        at = np.flatnonzero(affected)
         path = np.vstack([self.start, self.start, executed])
         new = violation_flags(path, self.limits, self.period_s, self.tol, at=at)
         return self.base - int(np.count_nonzero(self.flags[at])) + int(np.count_nonzero(new))

@@ -208,6 +208,25 @@ def _coast(executed, e, burst, after, factor, speed_limit, q_out, raw):  # noqa:
     return 1
 
 
+def _approach(executed, e, q, target, burst, stop_after, u, period, q_out, raw):  # noqa: ANN001, ANN202
+    """``RecoveryStream._approach``: close the gap to the real command of slot ``target`` at
+    the braking speed; HOLD (2), or STOPPED (3) past ``stop_after``."""
+    d = q_out.shape[0]
+    landed = True
+    for j in range(d):
+        last = executed[e - 1, j]
+        error = last - q[target, j]
+        close = _brake_speed(abs(error), u[j], period)
+        q_out[j] = last - _sign(error) * close * period
+        if not abs(q_out[j] - q[target, j]) <= 1e-12:
+            landed = False
+    for j in range(d):
+        if landed:
+            q_out[j] = q[target, j]
+        raw[j] = q_out[j]
+    return 3 if burst > stop_after else 2
+
+
 def _implausible(proposal, history, h, slot, lags, limit, guard_window):  # noqa: ANN001, ANN202
     """``RecoveryStream._implausible``: a non-finite proposal, or a second difference above
     ``limit`` (the proposal's, and with ``guard_window`` the window's)."""
@@ -252,6 +271,8 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
     burst = 0             # current_burst
     longest = 0
     diverged = False      # fade's guard rejected this burst's chain
+    unreached = False     # the latest real command's slot was shaped by the limits
+    last_real = -1        # slot of the latest real command
     on_time = 0
     n_forecast = 0
     n_hold = 0
@@ -274,9 +295,15 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
             if limits:
                 if not own:        # _catch_up: back to the operator after a miss
                     known = i > 0 and not missed[i - 1]
+                    chained = (not known and fade and coast and i >= 2 and status[i - 1] == 1)
                     landed = True
                     for j in range(d):
-                        v_c = (q[i, j] - q[i - 1, j]) / period if known else 0.0
+                        if known:
+                            v_c = (q[i, j] - q[i - 1, j]) / period
+                        elif chained:   # RecoveryStream._forecast_velocity
+                            v_c = (history[h - 1, j] - history[h - 2, j]) / period
+                        else:
+                            v_c = 0.0
                         last = executed[e - 1, j]
                         error = last - (q[i, j] - v_c * period)
                         close = _brake_speed(abs(error), u[j], period)
@@ -309,10 +336,14 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
             on_time += 1
             burst = 0
             verbatim = verbatim + 1 if is_command else 0
+            unreached = not is_command
+            last_real = i
         else:
             # -- missed: RecoveryStream._on_miss, then the limits
             b = burst + 1
-            if fade and b > hold_after:
+            if fade and coast and unreached and limits and (b > after or diverged):
+                st = _approach(executed, e, q, last_real, b, stop_after, u, period, q_out, raw)
+            elif fade and b > hold_after:
                 st = 3 if b > stop_after else 2
                 for j in range(d):
                     q_out[j] = executed[e - 1, j]
@@ -340,7 +371,11 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                                               guard_window):
                     diverged = True
                     guarded += 1
-                    st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)
+                    if coast and unreached and limits:
+                        st = _approach(executed, e, q, last_real, b, stop_after, u, period,
+                                       q_out, raw)
+                    else:
+                        st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)
                 elif b <= after:
                     for j in range(d):
                         q_out[j] = raw[j]
@@ -415,6 +450,7 @@ def _numba_kernel() -> Any:
         helpers["_brake_speed"] = jit(_brake_speed)
         helpers["_clamp_joint"] = jit(_rebind(_clamp_joint, **helpers))
         helpers["_coast"] = jit(_coast)
+        helpers["_approach"] = jit(_rebind(_approach, **helpers))
         helpers["_implausible"] = jit(_implausible)
         _COMPILED["kernel"] = jit(_rebind(_policy_recovery, **helpers))
     return _COMPILED["kernel"]

@@ -129,6 +129,9 @@ class RecoveryStream:
         self._rejoining = False
         self._diverged = False  # fade's guard rejected this burst's forecast chain
         self._last_real: tuple[int, np.ndarray] | None = None
+        # the latest real command was not reached (the limits shaped its slot): with fade's
+        # coast, the misses that follow keep approaching it instead of coasting or holding
+        self._unreached = False
         self._target_velocity: np.ndarray | None = None  # the operator's, this slot (if known)
         self._piggy_seq = -1
         self._piggy: np.ndarray | None = None
@@ -221,7 +224,10 @@ class RecoveryStream:
                 if self._planner is not None and np.max(np.abs(limited - q)) > 1e-9:
                     self._planner.stop()  # its state no longer matches the executed one
                 q = limited
-        self._record(q, history, status, verbatim=command is not None and q is command)
+        verbatim = command is not None and q is command
+        if command is not None:
+            self._unreached = not verbatim
+        self._record(q, history, status, verbatim=verbatim)
         return q, status
 
     def _catch_up(self, command: np.ndarray) -> np.ndarray:
@@ -236,13 +242,27 @@ class RecoveryStream:
         onto the limits does. ``command`` itself (the same object) once the gap is closed.
         """
         period = self.period_s
-        v_c = np.zeros_like(command) if self._target_velocity is None else self._target_velocity
+        v_c = self._target_velocity
+        if v_c is None:
+            v_c = self._forecast_velocity(command)
         last = self._executed[0]
         error = last - (command - v_c * period)
         close = brake_speed(np.abs(error), self._clamp.brake_step, period)
         proposal = last + (v_c - np.sign(error) * close) * period
         # landed on the command (up to rounding): the command itself, so the slot is verbatim
         return command if np.max(np.abs(proposal - command)) <= 1e-12 else proposal
+
+    def _forecast_velocity(self, command: np.ndarray) -> np.ndarray:
+        """The operator's velocity when the command before ``command`` was missed: the slope
+        of the forecast chain at its last slot, if that slot executed a forecast and coast
+        is on (the chain's estimate of the operator's motion), else 0 (as if the operator
+        had stopped: the return brakes onto the command)."""
+        fade = self.policy.fade
+        previous = (self._count - 1) % self._span
+        if fade is None or not fade.coast or self._count < 2 or not self._own[previous]:
+            return np.zeros_like(command)
+        return (self._history[previous] - self._history[(self._count - 2) % self._span]) \
+            / self.period_s
 
     def _on_time(self, command: np.ndarray) -> tuple[np.ndarray, Status]:
         resumed = self.counters.current_burst > 0
@@ -286,6 +306,9 @@ class RecoveryStream:
         last = self._executed[0]
         burst = self.counters.current_burst + 1
         fade = self.policy.fade
+        if fade is not None and fade.coast and self._unreached and self._clamp is not None \
+                and (burst > fade.after or self._diverged):
+            return self._approach(fade, burst)
         if fade is not None and burst > fade.hold_after:
             status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
             return last.copy(), status, last.copy()
@@ -298,12 +321,28 @@ class RecoveryStream:
             # the chain is running away: keep the executed velocity (fading it), as UR does
             self._diverged = True
             self.counters.guarded += 1
+            if fade.coast and self._unreached and self._clamp is not None:
+                return self._approach(fade, burst)
             return self._coast(fade, burst)
         if burst <= fade.after:
             return proposal, status, proposal
         previous = self._history[(self._count - 1) % self._span]
         gain = fade.factor ** (burst - fade.after)
         return last + gain * (proposal - previous), status, proposal
+
+    def _approach(self, fade, burst: int) -> tuple[np.ndarray, Status, np.ndarray]:  # noqa: ANN001
+        """Keep closing the gap to the latest real command, which the limits kept the arm
+        from reaching, as fast as they allow without overshooting it (the catch-up of a resting
+        target); past ``stop_after`` misses the status is STOPPED."""
+        target = self._last_real[1]
+        last = self._executed[0]
+        error = last - target
+        close = brake_speed(np.abs(error), self._clamp.brake_step, self.period_s)
+        q = last - np.sign(error) * close * self.period_s
+        if np.max(np.abs(q - target)) <= 1e-12:
+            q = target.copy()
+        status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
+        return q, status, q
 
     def _coast(self, fade, burst: int) -> tuple[np.ndarray, Status, np.ndarray]:  # noqa: ANN001
         """Keep the executed velocity, decayed by ``factor`` past ``after`` misses; hold when
