@@ -55,7 +55,7 @@ def test_default_grid_is_10_by_10_and_spans_slot_to_50ms():
     assert len(spec.t_if_s) == 10 and len(spec.p_if) == 10 and spec.n_cells == 300
     assert spec.t_if_s[0] == 9e-6 and spec.t_if_s[-1] == 0.05
     assert spec.p_if[0] == 0.01 and spec.p_if[-1] == 0.9
-    assert spec.repetitions == 40 and spec.policies == ("hold", "var")
+    assert spec.repetitions == 40 and spec.policies == ("hold", "var", "var+fade", "var+auto")
     assert spec.resolved_lags == 5 and spec.period_s is None  # None: the data's own period
     assert spec.deadline == spec.resolved_period_s == 0.02
 
@@ -137,8 +137,11 @@ def test_cell_rows_fractions_and_common_random_numbers(spec):
         assert total == pytest.approx(1.0, abs=1e-12)
         assert row["longest_miss_run"] >= 1 and row["config_hash"] == sw.spec_hash(spec)
     for rep in range(spec.repetitions):
-        hold, var = [r for r in rows if r["repetition"] == rep]
-        assert hold["policy"] == "hold" and var["policy"] == "var"
+        runs = {r["policy"]: r for r in rows if r["repetition"] == rep}
+        assert list(runs) == list(spec.policies)
+        hold, var = runs["hold"], runs["var"]
+        for other in runs.values():
+            assert other["run_seed"] == hold["run_seed"]
         for key in ("on_time_fraction", "late_fraction", "lost_fraction", "longest_miss_run",
                     "run_seed"):
             assert hold[key] == var[key]  # the same delays for every policy

@@ -571,6 +571,19 @@ def run_metrics(q: np.ndarray, ideal_xyz: np.ndarray, executed: np.ndarray,
             "clipped_fraction": clipped / n}
 
 
+def _run_metrics(ctx: SweepContext, executed: np.ndarray, delays: np.ndarray, deadline: float,
+                 longest: int, parts: list[tuple[int, int]]) -> dict[str, Any]:
+    """Command error, violations and the arm's error of one executed stream."""
+    metrics = run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, deadline,
+                          ctx.forward_kinematics, ctx.limits)
+    metrics["longest_miss_run"] = longest  # inside a segment, never across a join
+    metrics["limit_violations"] = sum(
+        count(executed[a:b]) for count, (a, b) in zip(ctx.violations, parts))
+    metrics.update(arm_error(((arm, executed[a:b], 0) for arm, (a, b)
+                              in zip(ctx.arms, parts)), clip=ctx.limits))
+    return metrics
+
+
 def cell_model(spec: SweepSpec, robots: int, t_if_s: float, p_if: float,
                period_s: float | None = None) -> Any:
     """The 802.11 model of one cell (saturated solution where the load exceeds capacity), at
@@ -614,6 +627,7 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
         delays = command_delays(model, n, period, spec.queue_size, spec.transport_delay_s, rng)
         missed = delays > deadline
         longest = max(longest_run(missed[a:b]) for a, b in parts)
+        done: list[tuple[np.ndarray, dict[str, Any]]] = []   # this repetition's runs
         for name, variant in ctx.policies.items():
             if len(parts) == 1:
                 executed = variant.simulate(ctx.q, delays, deadline, period).executed
@@ -621,13 +635,12 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
                 executed = np.concatenate([variant.simulate(ctx.q[a:b], delays[a:b], deadline,
                                                             period).executed
                                            for a, b in parts])
-            metrics = run_metrics(ctx.q, ctx.ideal_xyz, executed, delays, deadline,
-                                  ctx.forward_kinematics, ctx.limits)
-            metrics["longest_miss_run"] = longest  # inside a segment, never across a join
-            metrics["limit_violations"] = sum(
-                count(executed[a:b]) for count, (a, b) in zip(ctx.violations, parts))
-            metrics.update(arm_error(((arm, executed[a:b], 0) for arm, (a, b)
-                                      in zip(ctx.arms, parts)), clip=ctx.limits))
+            # policies often execute the same stream (var+fade is var until a run of 10
+            # misses): the metrics are a function of it, computed once
+            metrics = next((dict(m) for x, m in done if np.array_equal(x, executed)), None)
+            if metrics is None:
+                metrics = _run_metrics(ctx, executed, delays, deadline, longest, parts)
+                done.append((executed, dict(metrics)))
             rows.append({"cell_index": ci, "robots": robots, "t_if_s": t_if, "p_if": p_if,
                          "repetition": rep, "policy": name, **metrics, "run_seed": k,
                          "seed": spec.seed, "config_hash": key, "foreco_version": __version__})
