@@ -5,7 +5,9 @@ A results folder holds ``spec.json`` (the sweep spec, with its seed and config h
 :func:`write_report` reads both and writes, beside them, ``heatmaps.png`` (the paper's figure:
 rows = policies, columns = robot counts, each panel a heatmap of mean end-effector RMSE over
 interference duration x probability on one shared log colour scale) and ``report.md``
-(provenance, the worst-cell table with the Hold/FoReCo ratio, the figure).
+(provenance, the worst-cell table with the Hold/FoReCo ratio, the figure), and, for every
+policy other than Hold, ``ratio_<policy>.png`` (policy / Hold mean RMSE per cell, command and
+arm space) with a "never worse than Hold" table per band of the longest run of misses.
 This is what ``foreco sweep report RESULTS`` runs.
 
 pyarrow and matplotlib are imported inside the functions that need them.
@@ -15,6 +17,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -24,8 +28,10 @@ from foreco.errors import DataError
 from foreco.fileio import atomic_write_bytes, atomic_write_text
 from foreco.experiments.report import markdown_table
 
-__all__ = ["ARM_COLUMNS", "REQUIRED_COLUMNS", "arm_table", "policy_display_name", "read_results",
-           "read_spec", "cell_means", "plot_heatmaps", "worst_cell_table", "write_report"]
+__all__ = ["ARM_COLUMNS", "MISS_RUN_BANDS", "REQUIRED_COLUMNS", "RatioGrid", "arm_table",
+           "band_table", "has_column", "policy_display_name", "ratio_filename", "ratio_grid",
+           "ratio_summary_line", "read_results", "read_spec", "cell_means", "plot_heatmaps",
+           "plot_ratio_heatmaps", "worst_cell_table", "write_report"]
 
 #: Columns a results chunk must have (name -> kind), as the sweep writes them.
 REQUIRED_COLUMNS: dict[str, str] = {
@@ -191,6 +197,8 @@ def arm_table(means: Any) -> list[dict[str, Any]]:
             for n in names}
 
     def column(name: str) -> np.ndarray:
+        if name not in data:  # results with the arm RMSE but not all the arm columns
+            return np.full(len(data["policy"]), np.nan)
         return np.array([np.nan if v is None else v for v in data[name]], dtype=float)
 
     policy = np.asarray(data["policy"], dtype=object)
@@ -439,6 +447,516 @@ def _worst_markdown(rows: list[dict[str, Any]], policies: list[str], baseline: s
 
 
 # ---------------------------------------------------------------------------------------------
+# policy / Hold ratios: "never worse than Hold"
+
+#: Bands of a cell's median longest run of missed commands: ``(label, upper bound)``; a cell
+#: goes to the first band whose upper bound its median reaches (a median of 2.5 over an even
+#: number of repetitions is in "3-5").
+MISS_RUN_BANDS: tuple[tuple[str, float], ...] = (
+    ("0-2", 2), ("3-5", 5), ("6-10", 10), ("11-25", 25), ("26-100", 100), (">100", math.inf))
+#: The ratio policy / baseline above which a cell counts as clearly worse (besides > 1).
+WORSE_MARGIN = 1.05
+_SPACES = {"rmse_mm": "command space", "arm_rmse_mm": "arm space"}
+
+
+@dataclass(frozen=True)
+class RatioGrid:
+    """Per-cell ratio of two policies' mean RMSE, on the grid's axes.
+
+    All arrays have shape ``(robots.size, p_if.size, t_if_s.size)`` (rows = probabilities,
+    columns = durations, as the heatmaps draw them).
+
+    Attributes
+    ----------
+    policy, baseline, column : str
+        ``ratio = policy mean / baseline mean`` of ``column`` (``"rmse_mm"``: the command
+        error, ``"arm_rmse_mm"``: the servo-driven arm's error).
+    robots, t_if_s, p_if : numpy.ndarray
+        The grid's robot counts, interference durations (s) and probabilities, ascending.
+    policy_mean, baseline_mean : numpy.ndarray
+        The cell means (over the repetitions); NaN where a policy has no row for the cell.
+    ratio : numpy.ndarray
+        ``policy_mean / baseline_mean``; NaN where the baseline's mean is 0 (no ratio) or a
+        cell lacks either policy.
+    """
+
+    policy: str
+    baseline: str
+    column: str
+    robots: np.ndarray
+    t_if_s: np.ndarray
+    p_if: np.ndarray
+    policy_mean: np.ndarray
+    baseline_mean: np.ndarray
+    ratio: np.ndarray
+
+    @property
+    def present(self) -> np.ndarray:
+        """Cells where both policies have a (finite) mean."""
+        return np.isfinite(self.policy_mean) & np.isfinite(self.baseline_mean)
+
+    @property
+    def baseline_zero(self) -> np.ndarray:
+        """Present cells where the baseline's mean is 0: they have no ratio ("n/a")."""
+        return self.present & (self.baseline_mean == 0)
+
+    @property
+    def defined(self) -> np.ndarray:
+        """Cells with a ratio (present, baseline mean > 0)."""
+        return self.present & (self.baseline_mean > 0)
+
+    def worse(self, threshold: float = 1.0) -> np.ndarray:
+        """Cells where the policy is worse than the baseline: ``ratio > threshold``."""
+        return self.defined & (np.where(self.defined, self.ratio, -np.inf) > threshold)
+
+    def worst(self) -> tuple[float, tuple[int, float, float] | None]:
+        """The largest ratio and its cell ``(robots, t_if_s, p_if)``; ``(nan, None)`` if none."""
+        if not self.defined.any():
+            return math.nan, None
+        k, y, x = np.unravel_index(int(np.argmax(np.where(self.defined, self.ratio, -np.inf))),
+                                   self.ratio.shape)
+        return (float(self.ratio[k, y, x]),
+                (int(self.robots[k]), float(self.t_if_s[x]), float(self.p_if[y])))
+
+
+def _means_data(means: Any) -> dict[str, Any]:
+    if hasattr(means, "column_names"):
+        return {name: means.column(name).to_pylist() for name in means.column_names}
+    if isinstance(means, dict):
+        return dict(means)
+    raise DataError(f"'means' must be a pyarrow.Table from cell_means(), got {type(means).__name__}")
+
+
+def _float_array(values: Sequence[Any]) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
+def has_column(means: Any, column: str) -> bool:
+    """Whether ``means`` has finite cell means of ``column`` (e.g. the arm error)."""
+    data = _means_data(means)
+    name = column if column.endswith("_mean") else f"{column}_mean"
+    return name in data and bool(np.isfinite(_float_array(data[name])).any())
+
+
+def ratio_grid(means: Any, policy: str, column: str = "rmse_mm",
+               baseline: str = "hold") -> RatioGrid:
+    """The ratio ``policy mean / baseline mean`` of ``column`` in every cell of the grid.
+
+    Parameters
+    ----------
+    means : pyarrow.Table
+        Output of :func:`cell_means` (or a dict of its columns).
+    policy : str
+        The policy over the baseline (e.g. ``"var+auto"``).
+    column : str
+        ``"rmse_mm"`` (command space) or ``"arm_rmse_mm"`` (arm space); any column whose cell
+        means ``cell_means`` writes (``<column>_mean``).
+    baseline : str
+        The policy under the ratio (default Hold, the stock robot).
+
+    Returns
+    -------
+    RatioGrid
+        The ratios on the axes of all cells of ``means``: above 1 the policy is worse than the
+        baseline; NaN where the baseline's mean is 0 (``RatioGrid.baseline_zero``) or where a
+        cell lacks one of the two policies.
+
+    Raises
+    ------
+    DataError
+        If ``policy`` or ``baseline`` has no row, or ``means`` lacks ``column``.
+    """
+    data = _means_data(means)
+    cols = _as_columns(data)
+    name = column if column.endswith("_mean") else f"{column}_mean"
+    column = name[: -len("_mean")]
+    if name not in data:
+        raise DataError(f"'means' has no column {name!r} (it has {sorted(data)}); "
+                        f"these results lack {column!r}")
+    present = set(cols["policy"].tolist())
+    for role, label in (("policy", policy), ("baseline", baseline)):
+        if label not in present:
+            raise DataError(f"the {role} {label!r} has no results; the results hold the "
+                            f"policies {_ordered_policies(list(present))}")
+    cols = {**cols, "rmse_mm_mean": _float_array(data[name])}
+    robots = np.unique(cols["robots"])
+    t_if = np.unique(cols["t_if_s"])
+    p_if = np.unique(cols["p_if"])
+    pol = np.stack([_grid(cols, policy, int(r), t_if, p_if) for r in robots])
+    base = np.stack([_grid(cols, baseline, int(r), t_if, p_if) for r in robots])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(np.isfinite(pol) & (base > 0), pol / np.where(base > 0, base, 1.0),
+                         np.nan)
+    return RatioGrid(policy=policy, baseline=baseline, column=column, robots=robots,
+                     t_if_s=t_if, p_if=p_if, policy_mean=pol, baseline_mean=base, ratio=ratio)
+
+
+def _as_table(table: Any) -> Any:
+    """``table`` as a ``pyarrow.Table`` (a dict of columns is converted)."""
+    if isinstance(table, dict):
+        import pyarrow as pa
+
+        table = pa.table(table)
+    return table
+
+
+def _cell_reduce(table: Any, grid: RatioGrid, policy: str, column: str,
+                 reduce: Any) -> np.ndarray:
+    """``reduce`` of ``column`` over each cell's rows of ``policy``, on ``grid``'s axes."""
+    out = np.full(grid.ratio.shape, np.nan)
+    if column not in table.column_names:
+        return out
+    policies = np.asarray(table.column("policy").to_pylist(), dtype=object)
+    sel = policies == policy
+    values = _float_array(table.column(column).to_pylist())[sel]
+    keys = np.stack([np.searchsorted(axis, _float_array(table.column(name).to_pylist())[sel])
+                     for axis, name in ((grid.robots, "robots"), (grid.p_if, "p_if"),
+                                        (grid.t_if_s, "t_if_s"))], axis=1)
+    for key in np.unique(keys, axis=0):
+        cell = values[(keys == key).all(axis=1)]
+        cell = cell[np.isfinite(cell)]
+        if cell.size and all(0 <= k < n for k, n in zip(key, out.shape)):
+            out[tuple(key)] = reduce(cell)
+    return out
+
+
+def _band_stats(grid: RatioGrid | None, cells: np.ndarray, prefix: str) -> dict[str, Any]:
+    keys = ("baseline_zero", "baseline_over_policy_min", "baseline_over_policy_median",
+            "baseline_over_policy_max", "cells_worse", "cells_worse_margin")
+    if grid is None:
+        return {f"{prefix}{k}": None for k in keys}
+    defined = cells & grid.defined
+    ratios = grid.ratio[defined]
+    with np.errstate(divide="ignore"):
+        inverse = np.where(ratios > 0, 1.0 / np.where(ratios > 0, ratios, 1.0), np.inf)
+    stats = ((float(np.min(inverse)), float(np.median(inverse)), float(np.max(inverse)))
+             if inverse.size else (math.nan, math.nan, math.nan))
+    values = (int((cells & grid.baseline_zero).sum()), *stats,
+              int((cells & grid.worse(1.0)).sum()), int((cells & grid.worse(WORSE_MARGIN)).sum()))
+    return {f"{prefix}{k}": v for k, v in zip(keys, values)}
+
+
+def band_table(table: Any, policy: str, baseline: str = "hold",
+               bands: Sequence[tuple[str, float]] = MISS_RUN_BANDS) -> list[dict[str, Any]]:
+    """"Never worse than the baseline": the cells of the grid by their longest run of misses.
+
+    Each cell (robots, t_if, p_if) goes to a band of its median, over the baseline's
+    repetitions, of ``longest_miss_run`` (the policies share the delay draws, so it is every
+    policy's). The ratios are those of :func:`ratio_grid` (per-cell means over the
+    repetitions); cells where the baseline's mean is 0 have none and are counted apart.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        Result rows (:func:`read_results`; a dict of columns works too) with
+        ``longest_miss_run``; ``arm_rmse_mm`` and ``limit_violations`` are used when present.
+    policy : str
+        The policy judged (e.g. ``"var+auto"``).
+    baseline : str
+        The policy it must never be worse than (default Hold).
+    bands : sequence of (label, upper bound)
+        Default :data:`MISS_RUN_BANDS` (0-2, 3-5, 6-10, 11-25, 26-100, >100).
+
+    Returns
+    -------
+    list of dict
+        One dict per band, every band listed, then one for ``band = "all"``, with
+        ``band``; ``cells`` (cells where both policies have results); ``baseline_zero`` (of
+        those, cells where the baseline's mean is 0, without a ratio);
+        ``baseline_over_policy_min`` / ``_median`` / ``_max`` (baseline / policy over the
+        cells with a ratio: below 1 the policy is worse; NaN when there is none);
+        ``cells_worse`` (policy / baseline > 1.0) and ``cells_worse_margin`` (> 1.05,
+        :data:`WORSE_MARGIN`); the same keys prefixed ``arm_`` in arm space (None when the
+        results have no arm error); ``limit_violations``: the policy's total over the runs of
+        the band's cells (None when the results lack the column).
+
+    Raises
+    ------
+    DataError
+        If ``policy`` or ``baseline`` has no row, or the rows lack ``longest_miss_run``.
+    """
+    table = _as_table(table)
+    if "longest_miss_run" not in table.column_names:
+        raise DataError(f"the result rows lack 'longest_miss_run' (they have "
+                        f"{table.column_names})")
+    means = cell_means(table)
+    command = ratio_grid(means, policy, "rmse_mm", baseline)
+    arm = ratio_grid(means, policy, "arm_rmse_mm", baseline) \
+        if has_column(means, "arm_rmse_mm") else None
+    run = _cell_reduce(table, command, baseline, "longest_miss_run", np.median)
+    has_violations = "limit_violations" in table.column_names
+    violations = _cell_reduce(table, command, policy, "limit_violations", np.sum)
+    band_of = np.full(run.shape, -1)
+    for k, (_, upper) in reversed(list(enumerate(bands))):
+        band_of[np.isfinite(run) & (run <= upper)] = k
+    rows = []
+    for k, label in [*enumerate(label for label, _ in bands), (None, "all")]:
+        cells = command.present & ((band_of >= 0) if k is None else (band_of == k))
+        row: dict[str, Any] = {"band": label, "cells": int(cells.sum())}
+        row.update(_band_stats(command, cells, ""))
+        row.update(_band_stats(arm, cells, "arm_"))
+        picked = violations[cells]
+        row["limit_violations"] = (int(np.nansum(picked)) if has_violations else None)
+        rows.append(row)
+    return rows
+
+
+def _format_ratio_value(value: float | None) -> str:
+    """A ratio in 3-4 significant characters; one just above 1 never reads as "1.000"."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    if math.isinf(value):
+        return "inf"
+    if value == 0:
+        return "0"
+    if value >= 1000:
+        return f"{value:.0f}"
+    if value >= 10:
+        return f"{value:.3g}"
+    if value >= 0.01:
+        text = f"{value:.3f}"
+        if value > 1 and text == "1.000":
+            return ">1.000"
+        if value < 1 and text == "1.000":
+            return "<1.000"
+        return text
+    return f"{value:.1e}"
+
+
+def _format_cell(cell: tuple[int, float, float] | None) -> str:
+    if cell is None:
+        return "no cell"
+    return f"cell {cell[0]} robots, t_if {_format_ms(cell[1])} ms, p_if {cell[2]:.3g}"
+
+
+def ratio_summary_line(means: Any, policy: str, baseline: str = "hold") -> str:
+    """One line: the policy's worst cell (policy / baseline) in command and arm space.
+
+    E.g. ``"var+auto: worst cell policy/Hold = 1.42 (cell 5 robots, t_if 50 ms, p_if 0.6) in
+    command space, 1.13 (...) in arm space; 2 of 6 cells above 1.05 (arm space: 1 of 6);
+    2 cells with Hold = 0 excluded"``. Arm space reads "n/a" for results without the arm error.
+    """
+    name = "Hold" if baseline == "hold" else baseline
+    command = ratio_grid(means, policy, "rmse_mm", baseline)
+    arm = ratio_grid(means, policy, "arm_rmse_mm", baseline) \
+        if has_column(means, "arm_rmse_mm") else None
+    value, cell = command.worst()
+    text = (f"{policy}: worst cell policy/{name} = {_format_ratio_value(value)} "
+            f"({_format_cell(cell)}) in command space, ")
+    if arm is None:
+        text += "n/a in arm space"
+    else:
+        arm_value, arm_cell = arm.worst()
+        text += f"{_format_ratio_value(arm_value)} ({_format_cell(arm_cell)}) in arm space"
+    text += (f"; {int(command.worse(WORSE_MARGIN).sum())} of {int(command.defined.sum())} cells "
+             f"above {WORSE_MARGIN:g}")
+    if arm is not None:
+        text += (f" (arm space: {int(arm.worse(WORSE_MARGIN).sum())} of "
+                 f"{int(arm.defined.sum())})")
+    zero = int(command.baseline_zero.sum())
+    if zero:
+        positive = int((command.baseline_zero & (command.policy_mean > 0)).sum())
+        text += (f"; {zero} cell{'s' if zero != 1 else ''} with {name} = 0 excluded"
+                 + (f" ({positive} of them with {policy} > 0)" if positive else ""))
+    return text
+
+
+def ratio_filename(policy: str) -> str:
+    """``ratio_<policy>.png`` with the policy's name made file-safe: ``var+auto`` ->
+    ``ratio_var_auto.png``."""
+    return "ratio_" + (re.sub(r"[^A-Za-z0-9_.-]+", "_", policy).strip("._") or "policy") + ".png"
+
+
+def _ratio_ticks(limit: float) -> list[float]:
+    """Colour-bar ticks of a log scale from 1/limit to limit, 1 in the middle."""
+    if limit >= 10:
+        top = int(math.floor(math.log10(limit)))
+        step = max(1, math.ceil(top / 3))
+        ups = [10.0 ** k for k in range(step, top + 1, step)]
+    else:
+        ups = [u for u in (1.05, 1.1, 1.25, 1.5, 2, 3, 5) if u <= limit * 1.0001]
+        ups = ups[-3:] if len(ups) > 3 else ups
+    return sorted([1 / u for u in ups] + [1.0] + ups)
+
+
+def plot_ratio_heatmaps(means: Any, policy: str, path: str | Path, baseline: str = "hold",
+                        caption: str = "") -> Path:
+    """Heatmaps of ``policy mean / baseline mean`` RMSE per cell (see :func:`ratio_grid`).
+
+    Rows: command space (``rmse_mm``) and, when the results have it, arm space
+    (``arm_rmse_mm``); columns: robot counts; each panel spans interference duration (x, ms)
+    by probability (y). The colour scale is logarithmic and symmetric about 1 (blue: better
+    than the baseline, red: worse), shared by all panels; every cell shows its ratio, a cell
+    above 1 is outlined and hatched, a cell where the baseline's mean is 0 is grey "n/a" and
+    a cell without results grey "-".
+
+    Returns
+    -------
+    Path
+        ``path`` (written atomically).
+    """
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Rectangle
+
+    grids = [ratio_grid(means, policy, "rmse_mm", baseline)]
+    if has_column(means, "arm_rmse_mm"):
+        grids.append(ratio_grid(means, policy, "arm_rmse_mm", baseline))
+    first = grids[0]
+    robots, t_if, p_if = first.robots, first.t_if_s, first.p_if
+    ratios = np.concatenate([g.ratio[g.defined] for g in grids])
+    positive = ratios[np.isfinite(ratios) & (ratios > 0)]
+    spread = float(np.max(np.abs(np.log10(positive)))) if positive.size else 0.0
+    limit = min(max(10.0 ** spread * 1.02, 1.25), 1e4)
+    norm = LogNorm(vmin=1 / limit, vmax=limit)
+    cmap = plt.get_cmap("RdBu_r").with_extremes(bad="0.62")
+    name = "Hold" if baseline == "hold" else baseline
+
+    n_rows, n_cols = len(grids), robots.size
+    cell_in = 0.52 if max(t_if.size, p_if.size) > 6 else 0.8
+    panel_w = max(3.2, cell_in * t_if.size + 1.1)
+    panel_h = max(2.8, cell_in * p_if.size + 0.9)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(panel_w * n_cols + 1.4, panel_h * n_rows + 1.1),
+                             squeeze=False, layout="constrained")
+    n_cells = t_if.size * p_if.size
+    font = 8 if n_cells <= 36 else 7 if n_cells <= 120 else 6
+    image = None
+    for i, grid in enumerate(grids):
+        for j, r in enumerate(robots):
+            ax = axes[i, j]
+            ratio = grid.ratio[j]
+            shown = np.where(ratio > 0, np.clip(ratio, 1 / limit, limit),
+                             np.where(ratio == 0, 1 / limit, np.nan))
+            image = ax.imshow(np.ma.masked_invalid(shown), origin="lower", aspect="auto",
+                              cmap=cmap, norm=norm, interpolation="nearest")
+            worse = grid.worse(1.0)[j]
+            for y in range(p_if.size):
+                for x in range(t_if.size):
+                    value = ratio[y, x]
+                    if grid.baseline_zero[j, y, x]:
+                        ax.text(x, y, "n/a", ha="center", va="center", fontsize=font,
+                                color="black")
+                        continue
+                    if not grid.present[j, y, x]:
+                        ax.text(x, y, "-", ha="center", va="center", fontsize=font,
+                                color="black")
+                        continue
+                    r_, g_, b_, _ = cmap(norm(shown[y, x]))
+                    dark = 0.299 * r_ + 0.587 * g_ + 0.114 * b_ < 0.5
+                    if worse[y, x]:
+                        ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False, hatch="///",
+                                               edgecolor=(0, 0, 0, 0.35), linewidth=0))
+                        ax.add_patch(Rectangle((x - 0.46, y - 0.46), 0.92, 0.92, fill=False,
+                                               edgecolor="black", linewidth=1.8))
+                        ax.text(x, y, _format_ratio_value(value), ha="center", va="center",
+                                fontsize=font, color="black", fontweight="bold",
+                                bbox={"boxstyle": "round,pad=0.15", "facecolor": "white",
+                                      "edgecolor": "none", "alpha": 0.8})
+                    else:
+                        ax.text(x, y, _format_ratio_value(value), ha="center", va="center",
+                                fontsize=font, color="white" if dark else "black")
+            ax.set_xticks(np.arange(t_if.size), [_format_ms(t) for t in t_if],
+                          rotation=45 if t_if.size > 5 else 0, fontsize=7)
+            ax.set_yticks(np.arange(p_if.size), [f"{p:.3g}" for p in p_if], fontsize=7)
+            ax.set_title(f"{_SPACES.get(grid.column, grid.column)} - {int(r)} robots", fontsize=9)
+            if i == n_rows - 1:
+                ax.set_xlabel("interference duration $t_{if}$ [ms]", fontsize=8)
+            if j == 0:
+                ax.set_ylabel("interference probability $p_{if}$", fontsize=8)
+    bar = fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.9, pad=0.01)
+    ticks = _ratio_ticks(limit)
+    bar.set_ticks(ticks, labels=[f"{t:.3g}" for t in ticks])
+    bar.ax.minorticks_off()
+    bar.set_label(f"policy / {name} (mean RMSE), log scale; > 1: worse than {name}", fontsize=8)
+    bar.ax.tick_params(labelsize=7)
+    worst = ", ".join(f"{_SPACES.get(g.column, g.column)} {int(g.worse(1.0).sum())} of "
+                      f"{int(g.defined.sum())}" for g in grids)
+    fig.suptitle(f"{policy_display_name(policy)} / {policy_display_name(baseline)}: mean RMSE "
+                 f"ratio per cell\nboxed, hatched: worse than {name} (ratio > 1; {worst}); "
+                 f"n/a: {name}'s error is 0" + (f"\n{caption}" if caption else ""), fontsize=10)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=130)
+    plt.close(fig)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def _band_markdown(rows: list[dict[str, Any]], baseline: str) -> str:
+    name = "Hold" if baseline == "hold" else baseline
+    arm = any(r.get("arm_cells_worse") is not None for r in rows)
+    out = []
+    for row in rows:
+        md: dict[str, Any] = {
+            "median longest miss run": row["band"], "cells": row["cells"],
+            f"{name} = 0": row["baseline_zero"],
+            f"{name}/policy min": _format_ratio_value(row["baseline_over_policy_min"]),
+            "median": _format_ratio_value(row["baseline_over_policy_median"]),
+            "max": _format_ratio_value(row["baseline_over_policy_max"]),
+            "worse (> 1.0)": row["cells_worse"],
+            f"> {WORSE_MARGIN:g}": row["cells_worse_margin"]}
+        if arm:
+            md.update({
+                f"arm {name}/policy min": _format_ratio_value(row["arm_baseline_over_policy_min"]),
+                "arm median": _format_ratio_value(row["arm_baseline_over_policy_median"]),
+                "arm max": _format_ratio_value(row["arm_baseline_over_policy_max"]),
+                "arm worse (> 1.0)": row["arm_cells_worse"],
+                f"arm > {WORSE_MARGIN:g}": row["arm_cells_worse_margin"]})
+        md["limit violations"] = ("n/a" if row["limit_violations"] is None
+                                  else row["limit_violations"])
+        if row["band"] == "all":
+            md = {k: f"**{v}**" for k, v in md.items()}
+        out.append(md)
+    return markdown_table(out)
+
+
+def _ratio_lines(folder: Path, table: Any, means: Any, policies: list[str], baseline: str,
+                 caption: str) -> list[str]:
+    """The "Never worse than Hold" section; writes the ``ratio_<policy>.png`` figures."""
+    name = "Hold" if baseline == "hold" else baseline
+    others = [p for p in policies if p != baseline]
+    if not others:
+        return []
+    title = f"## Never worse than {name}"
+    if baseline not in policies:
+        return [title, "", f"(no {baseline} results: no ratios)", ""]
+    arm = has_column(means, "arm_rmse_mm")
+    lines = [title, "",
+             f"Per cell, the policy's mean RMSE over {name}'s (means over the repetitions): "
+             f"above 1 the policy is worse than {name}, the stock robot. Cells where "
+             f"{name}'s mean is 0 (nothing missed) have no ratio and are counted apart. "
+             + ("Command space is the executed commands' error, arm space the servo-driven "
+                "arm's (see Arm error)." if arm else "These results have no arm error."), ""]
+    lines += [f"- {ratio_summary_line(means, p, baseline)}" for p in others]
+    lines.append("")
+    bands = "longest_miss_run" in table.column_names
+    if bands:
+        lines += [f"Per policy: the cells by the band of their median longest run of missed "
+                  f"commands (over the repetitions); `{name}/policy` min / median / max over the "
+                  f"band's cells with a ratio (below 1: worse than {name}); `worse` counts the "
+                  f"cells with policy/{name} > 1.0 and > {WORSE_MARGIN:g}; `limit violations`: "
+                  f"the policy's total over the band's runs. The figure shows policy/{name} per "
+                  f"cell (red, boxed: worse than {name}).", ""]
+    files: set[str] = set()
+    for policy in others:
+        file = ratio_filename(policy)
+        stem, k = file[: -len(".png")], 2
+        while file in files:
+            file, k = f"{stem}_{k}.png", k + 1
+        files.add(file)
+        plot_ratio_heatmaps(means, policy, folder / file, baseline=baseline, caption=caption)
+        display = policy_display_name(policy)
+        lines += [f"### {policy}" + (f" ({display})" if display != policy else ""), ""]
+        if bands:
+            lines.append(_band_markdown(band_table(table, policy, baseline), baseline))
+        lines += [f"![{policy} / {name}]({file})", ""]
+    return lines
+
+
+# ---------------------------------------------------------------------------------------------
 # report
 
 
@@ -487,7 +1005,7 @@ def _arm_lines(means: Any) -> list[str]:
 
 
 def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "var") -> Path:
-    """Write ``heatmaps.png`` and ``report.md`` into a sweep results folder.
+    """Write ``heatmaps.png``, ``ratio_<policy>.png`` and ``report.md`` into a results folder.
 
     Works from ``chunks/*.parquet`` and ``spec.json`` alone (``foreco sweep report RESULTS``).
 
@@ -496,7 +1014,10 @@ def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "v
     folder : path
         The sweep results folder.
     baseline, candidate : str
-        The policies of the worst-cell ratio.
+        The policies of the worst-cell ratio; ``baseline`` is also the policy of the "never
+        worse than Hold" section, which has a ratio figure (:func:`plot_ratio_heatmaps`,
+        ``ratio_<policy>.png``, see :func:`ratio_filename`) and a :func:`band_table` for every
+        other policy.
 
     Returns
     -------
@@ -578,6 +1099,7 @@ def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "v
         "",
         "![mean RMSE heatmaps](heatmaps.png)",
         "",
+        *_ratio_lines(folder, table, means, policies, baseline, caption),
         *_arm_lines(means),
         "## Spec",
         "",
