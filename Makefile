@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_fk.py
 	$(PY) benchmarks/bench_queue.py
 	$(PY) benchmarks/bench_recovery.py
+	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_forecasters.py
 	$(PY) benchmarks/bench_live.py --duration 20
 	$(PY) benchmarks/bench_transports.py --duration 20

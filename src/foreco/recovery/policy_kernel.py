@@ -208,21 +208,27 @@ def _coast(executed, e, burst, after, factor, speed_limit, q_out, raw):  # noqa:
     return 1
 
 
-def _approach(executed, e, q, target, burst, stop_after, u, period, q_out, raw):  # noqa: ANN001, ANN202
-    """``RecoveryStream._approach``: close the gap to the real command of slot ``target`` at
-    the braking speed; HOLD (2), or STOPPED (3) past ``stop_after``."""
+def _approach(executed, e, vt, vv, factor, burst, stop_after, u, period, q_out,  # noqa: ANN001, ANN202
+              raw):
+    """``RecoveryStream._approach``: the virtual operator ``vt`` moves on at ``vv`` decayed by
+    ``factor``; close the gap to it by the catch-up's rule; HOLD (2), or STOPPED (3) past
+    ``stop_after``."""
     d = q_out.shape[0]
     landed = True
     for j in range(d):
+        velocity = vv[j] * factor
+        target = vt[j] + velocity * period
+        vt[j] = target
+        vv[j] = velocity
         last = executed[e - 1, j]
-        error = last - q[target, j]
+        error = last - (target - velocity * period)
         close = _brake_speed(abs(error), u[j], period)
-        q_out[j] = last - _sign(error) * close * period
-        if not abs(q_out[j] - q[target, j]) <= 1e-12:
+        q_out[j] = last + (velocity - _sign(error) * close) * period
+        if not abs(q_out[j] - target) <= 1e-12:
             landed = False
     for j in range(d):
         if landed:
-            q_out[j] = q[target, j]
+            q_out[j] = vt[j]
         raw[j] = q_out[j]
     return 3 if burst > stop_after else 2
 
@@ -272,7 +278,8 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
     longest = 0
     diverged = False      # fade's guard rejected this burst's chain
     unreached = False     # the latest real command's slot was shaped by the limits
-    last_real = -1        # slot of the latest real command
+    vt = np.zeros(d)      # the virtual operator of RecoveryStream._approach, and its velocity
+    vv = np.zeros(d)
     on_time = 0
     n_forecast = 0
     n_hold = 0
@@ -304,6 +311,8 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                             v_c = (history[h - 1, j] - history[h - 2, j]) / period
                         else:
                             v_c = 0.0
+                        vt[j] = q[i, j]
+                        vv[j] = v_c
                         last = executed[e - 1, j]
                         error = last - (q[i, j] - v_c * period)
                         close = _brake_speed(abs(error), u[j], period)
@@ -337,12 +346,11 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
             burst = 0
             verbatim = verbatim + 1 if is_command else 0
             unreached = not is_command
-            last_real = i
         else:
             # -- missed: RecoveryStream._on_miss, then the limits
             b = burst + 1
             if fade and coast and unreached and limits and (b > after or diverged):
-                st = _approach(executed, e, q, last_real, b, stop_after, u, period, q_out, raw)
+                st = _approach(executed, e, vt, vv, factor, b, stop_after, u, period, q_out, raw)
             elif fade and b > hold_after:
                 st = 3 if b > stop_after else 2
                 for j in range(d):
@@ -372,7 +380,7 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                     diverged = True
                     guarded += 1
                     if coast and unreached and limits:
-                        st = _approach(executed, e, q, last_real, b, stop_after, u, period,
+                        st = _approach(executed, e, vt, vv, factor, b, stop_after, u, period,
                                        q_out, raw)
                     else:
                         st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)

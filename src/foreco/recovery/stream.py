@@ -132,6 +132,10 @@ class RecoveryStream:
         # the latest real command was not reached (the limits shaped its slot): with fade's
         # coast, the misses that follow keep approaching it instead of coasting or holding
         self._unreached = False
+        # where the operator is believed to be while approaching (the last real command moved
+        # on at its velocity, decayed by fade's factor per slot), and that velocity
+        self._virtual: np.ndarray | None = None
+        self._virtual_velocity: np.ndarray | None = None
         self._target_velocity: np.ndarray | None = None  # the operator's, this slot (if known)
         self._piggy_seq = -1
         self._piggy: np.ndarray | None = None
@@ -245,6 +249,7 @@ class RecoveryStream:
         v_c = self._target_velocity
         if v_c is None:
             v_c = self._forecast_velocity(command)
+        self._virtual, self._virtual_velocity = command, v_c
         last = self._executed[0]
         error = last - (command - v_c * period)
         close = brake_speed(np.abs(error), self._clamp.brake_step, period)
@@ -306,7 +311,7 @@ class RecoveryStream:
         last = self._executed[0]
         burst = self.counters.current_burst + 1
         fade = self.policy.fade
-        if fade is not None and fade.coast and self._unreached and self._clamp is not None \
+        if fade is not None and fade.coast and self._approaching() \
                 and (burst > fade.after or self._diverged):
             return self._approach(fade, burst)
         if fade is not None and burst > fade.hold_after:
@@ -321,7 +326,7 @@ class RecoveryStream:
             # the chain is running away: keep the executed velocity (fading it), as UR does
             self._diverged = True
             self.counters.guarded += 1
-            if fade.coast and self._unreached and self._clamp is not None:
+            if fade.coast and self._approaching():
                 return self._approach(fade, burst)
             return self._coast(fade, burst)
         if burst <= fade.after:
@@ -330,15 +335,25 @@ class RecoveryStream:
         gain = fade.factor ** (burst - fade.after)
         return last + gain * (proposal - previous), status, proposal
 
+    def _approaching(self) -> bool:
+        """The latest real command was not reached and the catch-up left a virtual operator
+        to approach (not after a rejoin transition, which plans its own way back)."""
+        return self._unreached and self._clamp is not None and self._virtual is not None \
+            and not self._rejoining
+
     def _approach(self, fade, burst: int) -> tuple[np.ndarray, Status, np.ndarray]:  # noqa: ANN001
-        """Keep closing the gap to the latest real command, which the limits kept the arm
-        from reaching, as fast as they allow without overshooting it (the catch-up of a resting
-        target); past ``stop_after`` misses the status is STOPPED."""
-        target = self._last_real[1]
+        """Keep closing the gap to the operator, whom the limits kept the arm from reaching:
+        the latest real command moved on at the velocity the catch-up assumed, decayed by
+        ``factor`` per slot, approached as fast as the limits allow without overshooting (the
+        catch-up's rule); past ``stop_after`` misses the status is STOPPED."""
+        period = self.period_s
+        velocity = self._virtual_velocity * fade.factor
+        target = self._virtual + velocity * period
+        self._virtual, self._virtual_velocity = target, velocity
         last = self._executed[0]
-        error = last - target
-        close = brake_speed(np.abs(error), self._clamp.brake_step, self.period_s)
-        q = last - np.sign(error) * close * self.period_s
+        error = last - (target - velocity * period)
+        close = brake_speed(np.abs(error), self._clamp.brake_step, period)
+        q = last + (velocity - np.sign(error) * close) * period
         if np.max(np.abs(q - target)) <= 1e-12:
             q = target.copy()
         status = Status.STOPPED if burst > fade.stop_after else Status.HOLD

@@ -360,11 +360,18 @@ def _var_model(config: LiveConfig):
 
     note = (f"FoReCo model: VAR({config.lags}) trained on the synthetic experienced operator at "
             f"{config.period_s * 1e3:.4g} ms (--model-file for one trained on your operator)")
-    path = Path(config.output_dir) / f"var{config.lags}-experienced-p{config.period_s:g}.npz"
+    path = Path(config.output_dir) / f"var{config.lags}-auto-experienced-p{config.period_s:g}.npz"
     if path.is_file():
         return load_forecaster(path), note
+    from foreco.experiments.variants import calibration_split
+    from foreco.recovery.calibrate import calibrate
+    from foreco.recovery.policy import policy_to_mapping
+
     train, made = operator_at_period("experienced", DatasetConfig(), config.period_s)
     model = VAR(lags=config.lags).fit(train)
+    # as 'foreco train' does: the calibrated policy travels with the model
+    model.recovery_policy_ = policy_to_mapping(calibrate(model, calibration_split(train),
+                                                         robot=config.robot))
     model.save(path)
     return model, note + (f"; {made}" if made else "")
 
@@ -400,8 +407,11 @@ def run_live(config: LiveConfig, log=print) -> dict:
     key = secrets.token_bytes(32) if config.authenticate and config.transport != "ros1" else None
     base = live_agent_config(config, replay, robot)
     hold = prepare_agent(base)
-    foreco = prepare_agent(dataclasses.replace(base, policy=config.policy))
-    foreco.forecaster, model_note = _var_model(config)
+    model, model_note = _var_model(config)
+    # FoReCo runs --policy, else the model's calibrated policy (as 'foreco agent' does)
+    wanted = config.policy if config.policy is not None else model.recovery_policy_
+    foreco = prepare_agent(dataclasses.replace(base, policy=wanted))
+    foreco.forecaster = model
     notes += [model_note] if model_note else []
     for note in notes:
         log(f"live: {note}")
