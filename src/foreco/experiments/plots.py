@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any, Callable
 
@@ -214,4 +215,31 @@ def plot_gains(scores: list[dict[str, Any]], path: Path, caption: str = "",
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7)
     ax.set_title("Each variant against the stock robot (lower is better)"
                  + (f"\n{caption}" if caption else ""), fontsize=9)
+    return _save(fig, path)
+
+
+def plot_calibration(calibrations: dict[str, Any], path: Path, caption: str = "") -> Path:
+    """The calibration curves of ``auto`` policies: mean squared joint error (as RMS joint
+    error, rad) after k consecutive misses, of Hold, the stabilised chain and the chosen
+    policy, one panel per :class:`~foreco.recovery.policy.Calibration` (by title)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(calibrations), figsize=(5.2 * len(calibrations), 3.8),
+                             squeeze=False)
+    for ax, (title, c) in zip(axes[0], calibrations.items()):
+        k = np.arange(1, len(c.hold) + 1)
+        for name, curve, style in (("Hold", c.hold, dict(color="tab:red", lw=1.5)),
+                                   ("chosen auto policy", c.chosen,
+                                    dict(color="black", lw=3, alpha=0.5)),
+                                   (f"stabilised chain (velocity radius <= {c.max_radius:g})",
+                                    c.chain, dict(color="tab:blue", ls="--", lw=1.2))):
+            ax.plot(k * c.period_s * 1e3, np.sqrt(np.asarray(curve)), label=name, **style)
+        ax.set_xlabel(f"consecutive misses [ms; {c.period_s * 1e3:.4g} ms each]\n"
+                      + textwrap.fill(c.note, 80), fontsize=8)
+        ax.set_ylabel("RMS joint error after k misses [rad]")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title(textwrap.fill(title, 60), fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle("Calibration of the auto policy (validation data)" +
+                 (f"; {caption}" if caption else ""), fontsize=9, y=1.02)
     return _save(fig, path)
