@@ -217,3 +217,12 @@ def test_cli_train_stores_a_calibrated_policy(tmp_path, capsys):
     assert main(["train", "synthetic:experienced", "--lags", "3", "--no-calibrate",
                  "-o", str(bare)]) == 0
     assert load_forecaster(bare).recovery_policy_ is None
+
+
+def test_calibration_figure(synthetic, tmp_path):
+    from foreco.experiments.plots import plot_calibration
+
+    model, validation = synthetic
+    c = calibrate(model, validation).calibration
+    path = plot_calibration({"synthetic": c}, tmp_path / "calibration.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
