@@ -381,18 +381,38 @@ def _link(args: argparse.Namespace) -> int:
     return 0
 
 
+def _policy_arg(text: str | None, model_file: str | None) -> dict | None:
+    """``--policy``: ``auto`` (the model file's calibrated policy, which must be there),
+    ``plain`` (the paper's rule), or switches as JSON; None: the config's, else the model's."""
+    import json
+
+    if not text:
+        return None
+    if text == "plain":
+        return {}
+    if text == "auto":
+        from foreco.forecast.base import load_forecaster
+
+        if not model_file or load_forecaster(model_file).recovery_policy_ is None:
+            raise ValueError(f"'--policy auto' runs the calibrated policy stored in the model "
+                             f"file, but {model_file!r} has none (foreco train stores one)"
+                             if model_file else "'--policy auto' needs --model-file")
+        return None
+    try:
+        policy = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"'--policy' must be auto, plain or a JSON table, got {text!r}: "
+                         f"{exc}") from None
+    return policy
+
+
 def _agent(args: argparse.Namespace) -> int:
     import json
 
     from foreco.runtime.agent import Agent
     from foreco.runtime.agent_config import load_agent_config
 
-    policy = None
-    if args.policy:
-        try:
-            policy = json.loads(args.policy)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"'--policy' must be a JSON table, got {args.policy!r}: {exc}") from None
+    policy = _policy_arg(args.policy, args.model_file)
     base = load_agent_config(args.config)
     transport = _transport_config(args, base.transport)
     config = load_agent_config(
@@ -442,7 +462,8 @@ def _live(args: argparse.Namespace) -> int:
     config = LiveConfig(duration_s=args.duration, seed=args.seed,
                         scenarios=tuple(s for s in args.scenarios.split(",") if s),
                         source=args.source, start=args.start, model_file=args.model_file,
-                        policy=json.loads(args.policy) if args.policy else None,
+                        policy=(None if args.policy == "auto" else
+                                _policy_arg(args.policy, args.model_file)),
                         output_dir=args.output_dir, figure=not args.no_figure,
                         transport=args.transport, period_s=_period_arg(args),
                         pauses=args.pauses, robot=args.robot)
@@ -706,7 +727,9 @@ def build_parser() -> argparse.ArgumentParser:
                                           "the stock robot)")
     agt.add_argument("--key-file", help="HMAC key file: authentication required")
     agt.add_argument("--robot-key-file", help="key tagging the datagrams to the robot")
-    agt.add_argument("--policy", help='policy switches as JSON, e.g. \'{"fade": {"after": 10}}\'')
+    agt.add_argument("--policy", help="auto (default when the model file stores a calibrated "
+                                      "policy), plain (the paper's rule), or switches as JSON, "
+                                      "e.g. '{\"fade\": {\"after\": 10}}'")
     agt.add_argument("--log-file", help="tick log (CSV)")
     agt.add_argument("--summary-file", help="telemetry summary (JSON, written at exit)")
     agt.add_argument("--idle-timeout", type=float, help="end the session after this silence [s]")
@@ -748,7 +771,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the arm: niryo_one (default) | piper | PATH.urdf; its joint map maps "
                            "the recording, its kinematics score the runs, its URDF limits "
                            "widened to the recording bound the agent")
-    live.add_argument("--policy", help="FoReCo policy switches as JSON")
+    live.add_argument("--policy", help="FoReCo's policy: auto (default: calibrated with its VAR), "
+                                       "plain, or switches as JSON")
     live.add_argument("--output-dir", default="results/live")
     live.add_argument("--no-figure", action="store_true")
     live.add_argument("--transport", default="udp", choices=("udp", "zenoh", "ros1"),

@@ -226,3 +226,24 @@ def test_calibration_figure(synthetic, tmp_path):
     c = calibrate(model, validation).calibration
     path = plot_calibration({"synthetic": c}, tmp_path / "calibration.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_policy_argument_of_the_agent(synthetic, tmp_path):
+    from foreco.cli import _policy_arg
+
+    model, validation = synthetic
+    bare = model.save(tmp_path / "bare.npz")
+    assert _policy_arg(None, str(bare)) is None and _policy_arg("plain", str(bare)) == {}
+    assert _policy_arg('{"fade": {"after": 3}}', None) == {"fade": {"after": 3}}
+    with pytest.raises(ValueError, match="has none"):
+        _policy_arg("auto", str(bare))
+    with pytest.raises(ValueError, match="needs --model-file"):
+        _policy_arg("auto", None)
+    with pytest.raises(ValueError, match="auto, plain or a JSON"):
+        _policy_arg("{fade", None)
+    model.recovery_policy_ = policy_to_mapping(calibrate(model, validation))
+    try:
+        stored = model.save(tmp_path / "auto.npz")
+    finally:
+        model.recovery_policy_ = None
+    assert _policy_arg("auto", str(stored)) is None
