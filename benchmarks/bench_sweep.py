@@ -90,7 +90,7 @@ def main() -> None:
               f"{per_rep * 1e3:.0f} ms per cell-repetition, 802.11 solve {solve * 1e3:.0f} ms "
               f"per cell; full grid estimate {full / 60:.1f} min on {args.workers} cores")
         for name, value in parts.items():
-            if name != "802.11 solve per cell":
+            if name not in ("802.11 solve per cell", "802.11 solve"):
                 print(f"  {name}: {value * 1e3:.0f} ms per cell-repetition")
     ratio = results["default policies"][0] / results["baseline: hold alone"][0]
     print(f"\ndefault / baseline time per cell-repetition: {ratio:.2f}x "
