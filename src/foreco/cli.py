@@ -108,7 +108,9 @@ def _data_check(args: argparse.Namespace) -> int:
 
 def _data_generate(args: argparse.Namespace) -> int:
     from foreco.data import save_trajectory, synthetic_operator
+    from foreco.fileio import check_output_file
 
+    check_output_file(args.output, "--output")
     traj = synthetic_operator(profile=args.profile, n_commands=args.n_commands,
                               period_s=args.period_s, seed=args.seed)
     path = save_trajectory(traj, args.output)
@@ -119,6 +121,9 @@ def _data_generate(args: argparse.Namespace) -> int:
 def _data_import_bag(args: argparse.Namespace) -> int:
     from foreco.data import describe_recording, load_rosbag, save_recording, save_trajectory
 
+    from foreco.fileio import check_output_file
+
+    check_output_file(args.output, "--output", inputs=(args.bag,))
     joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
     segments = load_rosbag(args.bag, args.topic, joints, period_s=args.period_s,
                            max_gap_periods=args.max_gap_periods)
@@ -140,7 +145,9 @@ def _data_import_bag(args: argparse.Namespace) -> int:
 
 def _data_import_lerobot(args: argparse.Namespace) -> int:
     from foreco.data import describe_recording, load_recording, save_recording
+    from foreco.fileio import check_output_file
 
+    check_output_file(args.output, "--output", inputs=(args.dataset,))
     columns = [c.strip() for c in args.columns.split(",") if c.strip()]
     gripper = False if args.gripper == "none" else args.gripper
     segments = load_recording(args.dataset, period_s=_period_arg(args),
@@ -159,6 +166,11 @@ def _data_import_lerobot(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from foreco.data.recording import describe_recording, load_recording, split_segments
     from foreco.experiments.accuracy import build_model
+    from foreco.fileio import check_output_file
+
+    check_output_file(args.output, "--output", inputs=(args.data,))
+    if not 0.0 < args.alpha <= 1.0:
+        raise ValueError(f"'--alpha' must be in (0, 1], got {args.alpha!r}")
 
     period_s = None if args.period_ms is None else args.period_ms / 1e3
     if args.data.startswith("synthetic:"):
@@ -224,6 +236,10 @@ def _channel(args: argparse.Namespace) -> int:
         queue_size=args.queue_size, transport_delay_s=args.transport_ms / 1e3,
         deadline_s=None if args.deadline_ms is None else args.deadline_ms / 1e3,
         shared_queue=args.shared_queue, n_commands=args.n_commands, seed=args.seed)
+    if args.output_dir:
+        from foreco.fileio import check_output_folder
+
+        check_output_folder(args.output_dir, "--output-dir")
     run_channel_report(scenario, args.output_dir, figure=not args.no_figure)
     return 0
 
@@ -249,19 +265,51 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.scheduler and args.dask_workers:
         raise ValueError("give either --scheduler or --dask-workers, not both")
     output_dir = args.output_dir or f"results/sweep-{sweep.spec_hash(spec)}"
-    if args.scheduler or args.dask_workers:
-        from foreco.experiments.dask_executor import DaskExecutor
+    from foreco.fileio import check_output_folder
 
-        executor = DaskExecutor(address=args.scheduler, n_workers=args.dask_workers)
-    else:
-        executor = sweep.LocalExecutor(n_workers=args.workers)
+    check_output_folder(output_dir, "--output-dir")      # before any work
+    import signal
+
+    # SIGTERM and Ctrl-C stop the sweep cleanly: the exception unwinds through the executor
+    # (which cancels the pending cells and terminates its workers) and closes a Dask cluster;
+    # the cells already written are kept and a rerun resumes. A second signal during that
+    # cleanup is ignored. (SIGKILL cannot be caught: the workers end by themselves then.)
+    stopped_by: list[str] = []
+
+    def _stop(signum, _frame) -> None:
+        stopped_by.append(signal.Signals(signum).name)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
     try:
-        folder = sweep.run_sweep(spec, output_dir, executor=executor,
-                                 show_progress=not args.no_progress)
+        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: leave the signals alone
+        previous = {}
+    executor = None
+    try:
+        if args.scheduler or args.dask_workers:
+            from foreco.experiments.dask_executor import DaskExecutor
+
+            executor = DaskExecutor(address=args.scheduler, n_workers=args.dask_workers)
+        else:
+            executor = sweep.LocalExecutor(n_workers=args.workers)
+        try:
+            folder = sweep.run_sweep(spec, output_dir, executor=executor,
+                                     show_progress=not args.no_progress)
+        finally:
+            close = getattr(executor, "close", None)
+            if close is not None:
+                close()
+    except KeyboardInterrupt:
+        name = stopped_by[0] if stopped_by else "SIGINT"
+        print(("" if args.no_progress else "\n")  # end the progress bar's line
+              + f"foreco sweep: stopped by {name}; finished cells are kept, rerun to resume",
+              file=sys.stderr, flush=True)
+        return 128 + int(getattr(signal, name, signal.SIGINT))
     finally:
-        close = getattr(executor, "close", None)
-        if close is not None:
-            close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print(f"sweep results: {folder}")
     return 0
 
@@ -412,6 +460,11 @@ def _agent(args: argparse.Namespace) -> int:
     from foreco.runtime.agent import Agent
     from foreco.runtime.agent_config import load_agent_config
 
+    from foreco.fileio import check_output_file
+
+    for flag, path in (("--log-file", args.log_file), ("--summary-file", args.summary_file)):
+        if path:
+            check_output_file(path, flag)
     policy = _policy_arg(args.policy, args.model_file)
     base = load_agent_config(args.config)
     transport = _transport_config(args, base.transport)
@@ -441,6 +494,10 @@ def _robot(args: argparse.Namespace) -> int:
     from foreco.runtime.protocol import load_key
     from foreco.runtime.robot import RobotEmulator, save_joint_states
 
+    from foreco.fileio import check_output_file
+
+    if args.output:     # before the run: a recording must not be lost at its end
+        check_output_file(args.output, "--output")
     key = load_key(args.key_file) if args.key_file else None
     transport = _transport_config(args)
     listen = _address(args.listen, transport.kind, "executed", "127.0.0.1:0")
@@ -457,7 +514,10 @@ def _robot(args: argparse.Namespace) -> int:
 def _live(args: argparse.Namespace) -> int:
     import json
 
+    from foreco.fileio import check_output_folder
     from foreco.runtime.live import LiveConfig, run_live
+
+    check_output_folder(args.output_dir, "--output-dir")
 
     config = LiveConfig(duration_s=args.duration, seed=args.seed,
                         scenarios=tuple(s for s in args.scenarios.split(",") if s),
@@ -790,6 +850,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     except (ForecoError, ValueError, FileNotFoundError) as exc:
         print(f"foreco: error: {exc}", file=sys.stderr)
+        return 2
+    except (IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        # a path the checks before the work did not cover: one line, naming the file
+        print(f"foreco: error: {exc.strerror or exc}: {exc.filename!r}", file=sys.stderr)
         return 2
 
 

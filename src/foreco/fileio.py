@@ -45,3 +45,54 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _probe_folder(folder: Path, name: str, value: str) -> None:
+    """``folder`` exists or can be made, is a folder, and a file can be created in it."""
+    from foreco.errors import ConfigError
+
+    existing = folder
+    while not existing.exists():         # the deepest part of the path that exists
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(f"'{name}' = {value!r}: {str(existing)!r} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"'{name}' = {value!r}: the folder {str(existing)!r} is not writable")
+
+
+def check_output_file(path: str | os.PathLike[str], name: str = "output",
+                      inputs: tuple[str | os.PathLike[str], ...] = ()) -> Path:
+    """Fail before any work if ``path`` cannot be written as a file: a folder, under a file,
+    in a folder that is not writable, or one of the ``inputs`` (which it would overwrite).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``name`` and the value.
+    """
+    from foreco.errors import ConfigError
+
+    target = Path(path)
+    if target.is_dir():
+        raise ConfigError(f"'{name}' = {str(path)!r} is a folder; give a file name")
+    if target.exists() and not os.access(target, os.W_OK):
+        raise ConfigError(f"'{name}' = {str(path)!r} exists and is not writable")
+    for item in inputs:
+        if item is not None and Path(item).exists() and target.exists() \
+                and Path(item).resolve() == target.resolve():
+            raise ConfigError(f"'{name}' = {str(path)!r} is the input file: it would be "
+                              "overwritten; choose another output")
+    _probe_folder(target.parent if str(target.parent) else Path("."), name, str(path))
+    return target
+
+
+def check_output_folder(path: str | os.PathLike[str], name: str = "output_dir") -> Path:
+    """Fail before any work if ``path`` cannot be used as an output folder (a file, under a
+    file, or not writable). Raises ConfigError naming ``name`` and the value."""
+    from foreco.errors import ConfigError
+
+    target = Path(path)
+    if target.exists() and not target.is_dir():
+        raise ConfigError(f"'{name}' = {str(path)!r} is a file, not a folder")
+    _probe_folder(target, name, str(path))
+    return target

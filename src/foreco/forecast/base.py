@@ -301,6 +301,7 @@ class Forecaster:
                             f"needs at least {min_len} commands (R + 2), the longest has "
                             f"{longest}")
         arrays = [data.arrays[k] for k in used]
+        _check_magnitude(arrays, [data.labels[k] for k in used])
         left = sorted(set(range(len(data.arrays))) - set(used))
         lags = self.history_length
         previous = self.fit_summary_
@@ -313,6 +314,11 @@ class Forecaster:
             period_s=data.period_s)
         try:
             self._fit_segments(arrays)
+            bad = [k for k in self._state_names
+                   if not np.all(np.isfinite(np.asarray(getattr(self, k, 0.0), dtype=float)))]
+            if bad:
+                raise DataError(f"'y': fitting {type(self).__name__} gave non-finite {bad} "
+                                "(the data are too large or too collinear to fit)")
         except BaseException:
             self.fit_summary_ = previous
             raise
@@ -472,6 +478,21 @@ class Forecaster:
     def __repr__(self) -> str:
         params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"{type(self).__name__}({params})"
+
+
+#: joint positions beyond this (rad) are not joint positions (a unit or parsing error); their
+#: squares overflow the least-squares fit long before a double does
+MAX_JOINT_MAGNITUDE = 1e6
+
+
+def _check_magnitude(arrays: list[np.ndarray], labels: list[Any]) -> None:
+    for label, a in zip(labels, arrays):
+        peak = float(np.max(np.abs(a))) if a.size else 0.0
+        if peak > MAX_JOINT_MAGNITUDE:
+            row, col = np.unravel_index(int(np.argmax(np.abs(a))), a.shape)
+            raise DataError(f"'y': segment {label} row {row} joint {col} is {a[row, col]:.6g}, "
+                            f"beyond {MAX_JOINT_MAGNITUDE:g} rad: not a joint position (wrong "
+                            "unit or column?)")
 
 
 def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) -> Forecaster:

@@ -1,0 +1,75 @@
+"""Bad output paths fail before any work with one line and exit code 2 (issue 14, item 1)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from foreco.cli import main
+from foreco.errors import ConfigError, DataError
+from foreco.fileio import check_output_file, check_output_folder
+from foreco.forecast import VAR
+
+
+@pytest.fixture
+def blocker(tmp_path):
+    path = tmp_path / "a-file"
+    path.write_text("x")
+    return path
+
+
+def test_output_file_checks(tmp_path, blocker):
+    with pytest.raises(ConfigError, match="is a folder"):
+        check_output_file(tmp_path, "--output")
+    with pytest.raises(ConfigError, match="is a file, not a folder"):
+        check_output_file(blocker / "model.npz", "--output")
+    with pytest.raises(ConfigError, match="is the input file"):
+        check_output_file(blocker, "--output", inputs=(str(blocker),))
+    assert check_output_file(tmp_path / "new" / "deeper" / "m.npz") == \
+        tmp_path / "new" / "deeper" / "m.npz"
+    with pytest.raises(ConfigError, match="is a file, not a folder"):
+        check_output_folder(blocker, "--output-dir")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_folder_is_refused(tmp_path):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    try:
+        with pytest.raises(ConfigError, match="not writable"):
+            check_output_file(folder / "m.npz")
+    finally:
+        folder.chmod(0o700)
+
+
+@pytest.mark.parametrize("argv", [
+    ["train", "{model}", "-o", "{model}"],                                   # input = output
+    ["train", "synthetic:experienced:2000", "-o", "{tmp}"],                  # a folder
+    ["train", "synthetic:experienced:2000", "-o", "{blocker}/m.npz"],        # under a file
+    ["train", "synthetic:experienced:2000", "--alpha", "1.5", "-o", "{tmp}/m.npz"],
+    ["data", "generate", "-o", "{blocker}/t.npz"],
+    ["sweep", "--quick", "--output-dir", "{blocker}"],
+    ["channel", "--output-dir", "{blocker}/x"],
+    ["robot", "--duration", "1", "-o", "{blocker}/r.npz"],
+    ["agent", "--duration", "1", "--log-file", "{tmp}"],
+    ["live", "--duration", "1", "--output-dir", "{blocker}"],
+])
+def test_cli_fails_before_work(tmp_path, blocker, capsys, argv):
+    model = tmp_path / "model.npz"
+    VAR(lags=2).fit(np.cumsum(np.ones((50, 6)) * 0.01, axis=0)).save(model)
+    before = model.read_bytes()
+    args = [a.format(tmp=tmp_path, blocker=blocker, model=model) for a in argv]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("foreco: error: ")
+    assert model.read_bytes() == before          # nothing was overwritten
+
+
+def test_overflowing_training_data_is_refused():
+    y = np.cumsum(np.random.default_rng(0).normal(size=(500, 3)), axis=0)
+    y[100, 1] = 1e308
+    with pytest.raises(DataError, match="row 100 joint 1"):
+        VAR(lags=3).fit(y)
