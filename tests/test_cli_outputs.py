@@ -73,3 +73,17 @@ def test_overflowing_training_data_is_refused():
     y[100, 1] = 1e308
     with pytest.raises(DataError, match="row 100 joint 1"):
         VAR(lags=3).fit(y)
+
+
+def test_agent_warns_when_exposed_without_a_key(tmp_path):
+    from foreco.runtime.agent_config import AgentConfig, prepare_agent
+    import secrets
+
+    exposed = prepare_agent(AgentConfig(joint_count=6, listen="0.0.0.0:9001"))
+    assert any("without a key" in n for n in exposed.warnings)
+    local = prepare_agent(AgentConfig(joint_count=6, listen="127.0.0.1:9001"))
+    assert not any("without a key" in n for n in local.warnings)
+    key = tmp_path / "k.key"
+    key.write_text(secrets.token_hex(32))
+    keyed = prepare_agent(AgentConfig(joint_count=6, listen="0.0.0.0:9001", key_file=str(key)))
+    assert not any("without a key" in n for n in keyed.warnings)

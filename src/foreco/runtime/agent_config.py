@@ -220,6 +220,23 @@ class AgentConfig:
         return dataclasses.asdict(self)
 
 
+def _exposed_without_key(config: AgentConfig, key: bytes | None) -> str | None:
+    """A warning when the agent accepts UDP commands from beyond this host unauthenticated."""
+    import ipaddress
+
+    if key is not None or config.transport.kind != "udp":
+        return None
+    host = config.listen_address.rsplit(":", 1)[0].strip("[]")
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False          # a host name: it may resolve to a routable address
+    if loopback:
+        return None
+    return (f"listening on {config.listen_address} without a key: anyone who can reach this "
+            "address can move the robot; give 'agent.key_file' (foreco agent --key-file)")
+
+
 def _transport_config(value) -> TransportConfig:
     """``"ros1"`` or a mapping (a TOML table) -> TransportConfig."""
     from collections.abc import Mapping
@@ -350,6 +367,8 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
         raise ConfigError(f"'agent.policy' = {config.policy!r}: {exc}") from None
     key = load_key(config.key_file) if config.key_file else None
     robot_key = load_key(config.robot_key_file) if config.robot_key_file else None
+    exposed = _exposed_without_key(config, key)
+    notes += [exposed] if exposed else []
     # the decoder's bounds: the limits the policy uses, else 'limits', else the URDF's
     bounds = next((b for b in (policy.limits, base, robot) if b is not None), None)
     limits = None if bounds is None else (bounds.lower, bounds.upper)
