@@ -87,3 +87,13 @@ def test_agent_warns_when_exposed_without_a_key(tmp_path):
     key.write_text(secrets.token_hex(32))
     keyed = prepare_agent(AgentConfig(joint_count=6, listen="0.0.0.0:9001", key_file=str(key)))
     assert not any("without a key" in n for n in keyed.warnings)
+
+
+def test_help_shows_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["data", "generate", "--help"])
+    out = capsys.readouterr().out
+    assert "(default: 187109)" in out and "(default: 0.02)" in out
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    assert "(default: 20)" in capsys.readouterr().out

@@ -547,11 +547,32 @@ def _add_transport_args(parser: argparse.ArgumentParser, default: str | None = "
                        help="ros1: message type of the operator's commands (JointState)")
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """``--help`` shows each option's default, unless it is unset or the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default is None or default is False or default is argparse.SUPPRESS
+                or "default" in text or "%(default)" in text or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser (and, through add_subparsers, every sub-parser) whose help shows
+    the defaults."""
+
+    def __init__(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``foreco`` argument parser."""
     from foreco import __version__
 
-    parser = argparse.ArgumentParser(prog="foreco", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="foreco", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"foreco {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -616,9 +637,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.set_defaults(func=_data_check)
     gen = data.add_parser("generate", help="write a synthetic operator to a file")
     gen.add_argument("--profile", default="experienced", help="experienced | inexperienced")
-    gen.add_argument("--n-commands", type=int, default=187_109)
-    gen.add_argument("--period-s", type=float, default=0.02)
-    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--n-commands", type=int, default=187_109, help="commands to generate")
+    gen.add_argument("--period-s", type=float, default=0.02, help="Omega [s]")
+    gen.add_argument("--seed", type=int, default=0, help="generator seed")
     gen.add_argument("-o", "--output", required=True, help=".npz, .csv or .parquet")
     gen.set_defaults(func=_data_generate)
     bag = data.add_parser("import-bag", help="convert a JointState/JointTrajectory topic of a "
@@ -691,7 +712,7 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--deadline-ms", type=float, help="deadline (default: one period)")
     channel.add_argument("--shared-queue", action="store_true", help="all robots share the AP queue")
     channel.add_argument("--n-commands", type=int, default=50_000, help="commands to sample")
-    channel.add_argument("--seed", type=int, default=0)
+    channel.add_argument("--seed", type=int, default=0, help="seed of the delay draw")
     channel.add_argument("-o", "--output-dir", help="folder for channel.json / channel.png")
     channel.add_argument("--no-figure", action="store_true")
     channel.add_argument("--trace", help="summarise a recorded send/receive CSV trace instead")
@@ -752,16 +773,18 @@ def build_parser() -> argparse.ArgumentParser:
     lnk.add_argument("--listen", help="where the controller sends (default 127.0.0.1:0 on udp)")
     lnk.add_argument("--target", help="the agent's address")
     lnk.add_argument("--mode", default="perfect", help="perfect | bursts | gilbert | wifi | trace")
-    lnk.add_argument("--seed", type=int, default=0)
+    lnk.add_argument("--seed", type=int, default=0, help="seed of the loss process")
     lnk.add_argument("--n-commands", type=int, default=1500, help="commands the model covers")
     lnk.add_argument("--period-ms", type=float, help="the commands' period, which the channel "
                                                      "model runs at (20; match the controller's)")
     lnk.add_argument("--period-s", type=float, help="the same in seconds (alias)")
     lnk.add_argument("--burst-len", type=int, default=10, help="bursts: K consecutive losses")
-    lnk.add_argument("--n-bursts", type=int, default=5)
+    lnk.add_argument("--n-bursts", type=int, default=5, help="bursts of the bursts mode")
     lnk.add_argument("--min-gap", type=int, default=25, help="bursts: delivered commands between")
-    lnk.add_argument("--p-good-to-bad", type=float, default=0.01)
-    lnk.add_argument("--p-bad-to-good", type=float, default=0.1)
+    lnk.add_argument("--p-good-to-bad", type=float, default=0.01,
+                     help="Gilbert-Elliott: probability of entering the bad state")
+    lnk.add_argument("--p-bad-to-good", type=float, default=0.1,
+                     help="Gilbert-Elliott: probability of leaving the bad state")
     lnk.add_argument("--stations", type=int, default=25, help="wifi: robots on the channel")
     lnk.add_argument("--p-if", type=float, default=0.3, help="wifi: interferer activity")
     lnk.add_argument("--t-if-ms", type=float, default=10.0, help="wifi: interferer window [ms]")
