@@ -97,3 +97,24 @@ def test_help_shows_defaults(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     assert "(default: 20)" in capsys.readouterr().out
+
+
+def test_config_files_refuse_booleans_for_numbers_and_bad_files(tmp_path, capsys):
+    from foreco.config import load_toml_config
+    from foreco.experiments.controlled import ControlledConfig
+
+    bad = tmp_path / "c.toml"
+    bad.write_text("runs = true\n")
+    with pytest.raises(ConfigError, match="'runs' must be a number, got True"):
+        load_toml_config(ControlledConfig, bad)
+    bad.write_text("runs = nan\n")
+    with pytest.raises(ConfigError, match="'runs' must be a finite number"):
+        load_toml_config(ControlledConfig, bad)
+    binary = tmp_path / "b.toml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_toml_config(ControlledConfig, binary)
+    with pytest.raises(ConfigError, match="is a folder"):
+        load_toml_config(ControlledConfig, tmp_path)
+    assert main(["demo", "--config", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err

@@ -32,11 +32,29 @@ def config_from_mapping(cls: type[C], values: Mapping[str, Any], where: str = "c
         elif isinstance(value, list):
             kwargs[key] = tuple(value)
         else:
+            _check_scalar(hint, value, f"{where}: '{key}'")
             kwargs[key] = value
     try:
         return cls(**kwargs)
     except TypeError as exc:
         raise ConfigError(f"{where}: {exc}") from exc
+
+
+def _numeric_kinds(hint: Any) -> set[type]:
+    """``{int}``, ``{float}``, ``{int, float}`` or empty: the numbers a type hint allows."""
+    args = typing.get_args(hint) or (hint,)
+    return {a for a in args if a in (int, float)}
+
+
+def _check_scalar(hint: Any, value: Any, where: str) -> None:
+    """Booleans are not numbers; NaN is no setting; an int field takes no infinity."""
+    kinds = _numeric_kinds(hint)
+    if not kinds or bool in (typing.get_args(hint) or (hint,)):
+        return
+    if isinstance(value, bool):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    if isinstance(value, float) and (value != value or (kinds == {int} and abs(value) == float("inf"))):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
 
 
 def load_toml_config(cls: type[C], path: str | Path, section: str | None = None,
@@ -48,6 +66,11 @@ def load_toml_config(cls: type[C], path: str | Path, section: str | None = None,
         data = tomllib.loads(source.read_text())
     except FileNotFoundError:
         raise ConfigError(f"config file {str(source)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {str(source)!r} is a folder, not a TOML file") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {str(source)!r} is not UTF-8 text (byte "
+                          f"{exc.start}): not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {str(source)!r} is not valid TOML: {exc}") from exc
     if section is not None:
