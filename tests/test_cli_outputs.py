@@ -118,3 +118,18 @@ def test_config_files_refuse_booleans_for_numbers_and_bad_files(tmp_path, capsys
         load_toml_config(ControlledConfig, tmp_path)
     assert main(["demo", "--config", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err
+
+
+def test_train_refuses_implausible_periods_and_data_outside_the_limits(tmp_path, capsys):
+    from foreco.data import Trajectory, save_trajectory
+
+    q = np.cumsum(np.full((400, 6), 0.001), axis=0)
+    slow = save_trajectory(Trajectory(q, 20.0), tmp_path / "ms.npz")   # 20 "s": ms read as s
+    assert main(["train", str(slow), "-o", str(tmp_path / "m.npz")]) == 2
+    assert "if the timestamps are in milliseconds, the period is 0.02 s" in capsys.readouterr().err
+    far = save_trajectory(Trajectory(q + 100.0, 0.02), tmp_path / "far.npz")
+    assert main(["train", str(far), "--robot", "niryo_one", "-o", str(tmp_path / "m.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "outside the robot's limits" in err and "--accept-outside-limits" in err
+    assert main(["train", str(far), "--robot", "niryo_one", "--accept-outside-limits",
+                 "--no-calibrate", "-o", str(tmp_path / "m.npz")]) == 0

@@ -182,10 +182,14 @@ def _train(args: argparse.Namespace) -> int:
             segments = [resample(s, period_s) for s in segments]
     else:
         segments = load_recording(args.data, period_s=period_s, pauses=args.pauses)
+    _check_period(segments[0].period_s)
     if args.robot:          # the model then works in the robot's joints, as the agent does
         from foreco.robot import load_robot
 
-        segments = load_robot(args.robot).map_recording(segments)
+        robot = load_robot(args.robot)
+        segments = robot.map_recording(segments)
+        if not args.accept_outside_limits:
+            _check_inside_limits(segments, robot)
     print(f"data: {describe_recording(segments)}")
     if not 0.0 < args.alpha <= 1.0:
         raise ValueError(f"'--alpha' must be in (0, 1], got {args.alpha!r}")
@@ -199,6 +203,42 @@ def _train(args: argparse.Namespace) -> int:
     path = model.save(args.output)
     print(f"trained {model!r} on {model.fit_summary_.describe()} -> {path}")
     return 0
+
+
+#: command periods a teleoperation stream can have (s): 0.1 ms (10 kHz) .. 10 s
+PLAUSIBLE_PERIOD_S = (1e-4, 10.0)
+
+
+def _check_period(period_s: float) -> None:
+    """Refuse a period no teleoperation stream has, naming the unit that would make sense."""
+    low, high = PLAUSIBLE_PERIOD_S
+    if low <= period_s <= high:
+        return
+    hints = [(factor, unit) for factor, unit in ((1e-3, "milliseconds"), (1e-6, "microseconds"),
+                                                 (1e-9, "nanoseconds"), (1e3, "kiloseconds"))
+             if low <= period_s * factor <= high]
+    hint = (f"; if the timestamps are in {hints[0][1]}, the period is "
+            f"{period_s * hints[0][0]:.6g} s") if hints else ""
+    raise ValueError(f"the data's period is {period_s:.6g} s, outside {low:g} .. {high:g} s: "
+                     f"timestamps in the wrong unit?{hint} (--period-ms sets it)")
+
+
+def _check_inside_limits(segments, robot, tolerance: float = 0.005) -> None:  # noqa: ANN001
+    """Refuse training data outside the robot's joint position limits (a wrong joint map or
+    unit), unless --accept-outside-limits."""
+    import numpy as np
+
+    lower, upper = np.asarray(robot.lower, float), np.asarray(robot.upper, float)
+    for k, s in enumerate(segments):
+        outside = (s.q < lower - tolerance) | (s.q > upper + tolerance)
+        if outside.any():
+            row, joint = (int(i) for i in np.argwhere(outside)[0])
+            raise ValueError(
+                f"segment {s.metadata.get('segment', k)} row {row}: joint "
+                f"{s.joint_names[joint]!r} is {s.q[row, joint]:.6g} rad, outside the robot's "
+                f"limits [{lower[joint]:.6g}, {upper[joint]:.6g}] ({int(outside.sum())} values "
+                "outside in this segment); check the joint map and units, or pass "
+                "--accept-outside-limits")
 
 
 def _calibrate_into(model, segments, robot) -> None:  # noqa: ANN001
@@ -692,6 +732,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--pauses", default="split", choices=("split", "hold"),
                        help="pauses split the recording into segments (default) or are "
                             "filled with the held pose")
+    train.add_argument("--accept-outside-limits", action="store_true",
+                       help="with --robot: train on data outside the robot's joint limits "
+                            "(refused by default: usually a wrong joint map or unit)")
     train.add_argument("--no-calibrate", action="store_true",
                        help="do not store a calibrated 'auto' recovery policy in the model file "
                             "(by default one is calibrated on the last 20 %% of the training "
