@@ -133,3 +133,13 @@ def test_train_refuses_implausible_periods_and_data_outside_the_limits(tmp_path,
     assert "outside the robot's limits" in err and "--accept-outside-limits" in err
     assert main(["train", str(far), "--robot", "niryo_one", "--accept-outside-limits",
                  "--no-calibrate", "-o", str(tmp_path / "m.npz")]) == 0
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["channel", "--deadline-ms", "-5", "--no-figure"], "deadline_s"),
+    (["channel", "--t-if-ms", "inf", "--no-figure"], "t_if_s"),
+    (["agent", "--duration", "-5"], "--duration"),
+])
+def test_negative_and_infinite_settings_are_refused(argv, match, capsys):
+    assert main(argv) == 2
+    assert match in capsys.readouterr().err

@@ -502,6 +502,8 @@ def _agent(args: argparse.Namespace) -> int:
 
     from foreco.fileio import check_output_file
 
+    if args.duration is not None and not args.duration > 0:
+        raise ValueError(f"'--duration' must be > 0 seconds, got {args.duration!r}")
     for flag, path in (("--log-file", args.log_file), ("--summary-file", args.summary_file)):
         if path:
             check_output_file(path, flag)

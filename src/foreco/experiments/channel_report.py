@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import json
 import sys
 from dataclasses import dataclass
@@ -34,8 +36,15 @@ class ChannelScenario:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not self.t_if_s > 0:
-            raise ConfigError(f"'t_if_s' must be > 0, got {self.t_if_s!r}")
+        for name in ("t_if_s", "period_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (math.isfinite(float(value)) and value > 0):
+                raise ConfigError(f"'{name}' must be a finite number > 0, got {value!r}")
+        if self.deadline_s is not None and (
+                isinstance(self.deadline_s, bool)
+                or not (math.isfinite(float(self.deadline_s)) and self.deadline_s >= 0)):
+            raise ConfigError(f"'deadline_s' must be a finite number >= 0 or unset, got "
+                              f"{self.deadline_s!r}")
         if not isinstance(self.n_commands, int) or self.n_commands < 1:
             raise ConfigError(f"'n_commands' must be an int >= 1, got {self.n_commands!r}")
 
