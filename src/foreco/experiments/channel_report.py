@@ -3,9 +3,8 @@
 
 from __future__ import annotations
 
-import math
-
 import json
+import math
 import sys
 from dataclasses import dataclass
 from datetime import datetime
