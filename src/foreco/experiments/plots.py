@@ -15,19 +15,62 @@ from foreco.experiments.report import atomic_write_bytes
 from foreco.experiments.variants import Variant, as_variant
 from foreco.forecast.base import Forecaster
 
-_COLOURS = {"ideal": "black", "hold": "tab:red", "ma": "tab:orange", "var": "tab:blue"}
+# Fixed colours of the names every figure shares, then a qualitative palette (tab10 less the
+# fixed hues, Dark2, the light tab20 shades) for every other name; a figure never repeats one.
+_COLOURS = {"ideal": "black", "hold": "tab:red", "var": "tab:blue", "ma": "tab:orange",
+            "var+auto": "black"}
+_PALETTE = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#1b9e77",
+            "#7570b3", "#e6ab02", "#a6761d", "#66a61e", "#e7298a", "#08306b",
+            "#67000d", "#00441b", "#98df8a", "#c5b0d5", "#ff9896", "#aec7e8", "#ffbb78",
+            "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
+# one line style per forecaster family (the model before the first '+')
+_LINESTYLES = {"ideal": "-", "hold": "--", "var": "-", "ma": ":", "cv": "-.",
+               "kalman": (0, (5, 1, 1, 1)), "es": (0, (3, 1, 1, 1, 1, 1)),
+               "online_var": (0, (1, 1)), "seq2seq": (0, (6, 2)), "foreco": "-"}
+_SPARE_STYLES = ((0, (4, 2, 1, 2, 1, 2)), (0, (8, 2, 2, 2)), (0, (2, 2)), (0, (10, 3)))
 
 
-def _colour(name: str, names: list[str]) -> Any:
-    """A colour per name, distinct within one figure: the fixed ones above, then tab20."""
-    import matplotlib
+def _family(name: str) -> str:
+    """The forecaster family of a policy name: the model before the first '+'."""
+    return name.split("+", 1)[0].strip()
 
-    if name in _COLOURS:
-        return _COLOURS[name]
-    free = [c for k, c in enumerate(matplotlib.colormaps["tab20"].colors)
-            if k not in (0, 1, 2, 3, 6, 7)]           # skip the blues, oranges and reds above
-    others = [n for n in names if n not in _COLOURS]
-    return free[others.index(name) % len(free)]
+
+def _linestyle(name: str) -> Any:
+    """A line style per forecaster family (``var``, ``var+fade`` ... share one)."""
+    import zlib
+
+    family = _family(name)
+    if family in _LINESTYLES:
+        return _LINESTYLES[family]
+    return _SPARE_STYLES[zlib.crc32(family.encode()) % len(_SPARE_STYLES)]
+
+
+def _colours(names: list[str]) -> dict[str, Any]:
+    """A colour per name, none shared within ``names`` (one figure): the fixed colours of
+    :data:`_COLOURS` (when no earlier name took that colour), then :data:`_PALETTE`, then
+    evenly spaced hues."""
+    import colorsys
+
+    from matplotlib.colors import to_hex
+
+    names = list(dict.fromkeys(names))
+    out: dict[str, Any] = {}
+    used: set[str] = set()
+    for name in names:
+        fixed = _COLOURS.get(name)
+        if fixed is not None and to_hex(fixed) not in used:
+            out[name] = fixed
+            used.add(to_hex(fixed))
+    fixed = {to_hex(v) for v in _COLOURS.values()}
+    free = iter([c for c in _PALETTE if to_hex(c) not in fixed]
+                + [to_hex(colorsys.hsv_to_rgb((0.07 + k * 0.618034) % 1.0, 0.75,
+                                              0.5 + 0.35 * (k % 2))) for k in range(10_000)])
+    for name in names:
+        if name not in out:
+            colour = next(c for c in free if to_hex(c) not in used)
+            out[name] = colour
+            used.add(to_hex(colour))
+    return out
 
 
 def _pyplot():
@@ -49,54 +92,75 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def _legend_right(fig: Any, handles: list, labels: list, fontsize: float = 7) -> Any:
+    """One legend for the whole figure, right of every panel (outside the data)."""
+    fig.tight_layout()
+    return fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 0.88),
+                      fontsize=fontsize, frameon=False, handlelength=3.2)
+
+
 def plot_accuracy(result: AccuracyResult, path: Path, caption: str = "",
                   period_s: float = 0.02) -> Path:
     """RMSE (mm and rad) against the forecasting window, each model at its best R."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     models = list(result.config.models)
+    colours = _colours(models)
     for ax, unit, label in ((axes[0], "mm", "end-effector RMSE [mm]"),
                             (axes[1], "rad", "joint RMSE [rad]")):
         for model in result.config.models:
             curve = result.best_curve(model, unit)
-            ax.plot(np.arange(1, curve.size + 1), curve, marker="o", ms=3,
-                    color=_colour(model, models), label=f"{model} (R={result.best_lags[model]})")
+            ax.plot(np.arange(1, curve.size + 1), curve, marker="o", ms=3, lw=1.3,
+                    color=colours[model], ls=_linestyle(model),
+                    label=f"{model} (R={result.best_lags[model]})")
         ax.set_xlabel(f"forecasting window [commands of {period_s * 1e3:.4g} ms]")
         ax.set_ylabel(label)
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
-    axes[1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
     fig.suptitle("Forecast accuracy for different forecasting windows" + (f"\n{caption}" if caption else ""),
                  fontsize=9)
+    _legend_right(fig, *axes[0].get_legend_handles_labels(), fontsize=8)
     return _save(fig, path)
 
 
 def plot_controlled(summary: list[dict[str, Any]], path: Path, caption: str = "",
                     run_label: str = "per 30 s run") -> Path:
-    """Mean end-effector RMSE per burst length and policy (bars, log scale, p95 whiskers)."""
+    """Mean end-effector RMSE per burst length and policy (bars, log scale, p95 whiskers),
+    each bar's mean written vertically above its whisker; the legend right of the axes."""
     plt = _pyplot()
     bursts = sorted({r["burst_len"] for r in summary})
     policies = list(dict.fromkeys(r["policy"] for r in summary))
-    width = 0.8 / len(policies)
-    fig, ax = plt.subplots(figsize=(8.5, 3.8))
+    colours = _colours(policies)
+    width = 0.84 / max(len(policies), 1)
+    fig, ax = plt.subplots(figsize=(max(8.5, 1.0 + 0.28 * len(policies) * len(bursts)), 4.2))
+    label_size = 7 if len(policies) <= 6 else 6 if len(policies) <= 10 else 5.5
+    tops = []
     for j, policy in enumerate(policies):
-        rows = [next(r for r in summary if r["burst_len"] == k and r["policy"] == policy)
+        rows = [next((r for r in summary if r["burst_len"] == k and r["policy"] == policy), None)
                 for k in bursts]
-        means = np.array([r["rmse_mm_mean"] for r in rows])
-        p95 = np.array([r["rmse_mm_p95"] for r in rows])
+        means = np.array([np.nan if r is None else r["rmse_mm_mean"] for r in rows], float)
+        p95 = np.array([np.nan if r is None else r["rmse_mm_p95"] for r in rows], float)
         x = np.arange(len(bursts)) + (j - (len(policies) - 1) / 2) * width
-        ax.bar(x, means, width, color=_colour(policy, policies), label=policy)
+        ax.bar(x, means, width * 0.92, color=colours[policy], label=policy,
+               edgecolor="white", linewidth=0.3)
         ax.errorbar(x, means, yerr=[np.zeros_like(means), np.maximum(p95 - means, 0)],
-                    fmt="none", ecolor="grey", capsize=3)
-        if len(policies) <= 4:                        # more labels than that collide
-            for xi, m in zip(x, means):
-                ax.annotate(f"{m:.2f}", (xi, m), ha="center", va="bottom", fontsize=7)
+                    fmt="none", ecolor="dimgrey", elinewidth=0.8, capsize=min(3, 30 * width))
+        for xi, m, top in zip(x, means, np.fmax(p95, means)):
+            if np.isfinite(m):                        # vertical, above the whisker: no overlap
+                ax.annotate(f"{m:.3g}", (xi, top), xytext=(0, 2), textcoords="offset points",
+                            ha="center", va="bottom", rotation=90, fontsize=label_size)
+                tops.append(top)
     ax.set_xticks(np.arange(len(bursts)), [f"{k} consecutive losses" for k in bursts])
+    ax.set_xlim(-0.5, len(bursts) - 0.5)
     ax.set_yscale("log")
+    if tops:                                          # room for the labels above the whiskers
+        low, _ = ax.get_ylim()
+        ax.set_ylim(low, max(tops) * 3.5)
     ax.set_ylabel(f"end-effector RMSE {run_label} [mm]")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7)
-    ax.set_title("Controlled losses: mean RMSE (whisker: p95)" + (f"\n{caption}" if caption else ""),
-                 fontsize=9)
+    ax.grid(True, axis="y", which="major", alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+    ax.set_title("Controlled losses: mean RMSE (whisker: p95; label: mean, mm)"
+                 + (f"\n{caption}" if caption else ""), fontsize=9)
     return _save(fig, path)
 
 
@@ -131,23 +195,26 @@ def plot_burst_trajectory(test: Trajectory, plan: ControlledRun,
     lo, hi = max(0, start - pad), min(n, end + 2 * pad)
     t = (np.arange(lo, hi) + plan.start) * test.period_s
     fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    colours = _colours(["ideal", *paths])
     for k, axis in enumerate("xyz"):
         ax = axes[k]
-        ax.plot(t, ideal[lo:hi, k], color="black", lw=2.2, label="ideal (no loss)")
+        ax.plot(t, ideal[lo:hi, k], color=colours["ideal"], lw=2.2, alpha=0.6,
+                label="ideal (no loss)")
         for name, xyz in paths.items():
-            ax.plot(t, xyz[lo:hi, k], color=_COLOURS.get(name), lw=1.3, label=name)
+            ax.plot(t, xyz[lo:hi, k], color=colours[name], ls=_linestyle(name), lw=1.3,
+                    label=name)
         for j, (a, b) in enumerate(_lost_spans(lost[lo:hi])):
             ax.axvspan((plan.start + lo + a) * test.period_s, (plan.start + lo + b) * test.period_s,
                        color="grey", alpha=0.2, label="lost commands" if j == 0 else None)
         ax.set_ylabel(f"{axis} [mm]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3)
     segment = test.metadata.get("segment")
     where = ("the inexperienced operator's stream" if segment is None
              else f"segment {segment} of the test data")
     axes[-1].set_xlabel(f"time in {where} [s]")
     fig.suptitle("End-effector trajectory around a burst of lost commands"
                  + (f"\n{caption}" if caption else ""), fontsize=9)
+    _legend_right(fig, *axes[0].get_legend_handles_labels())
     return _save(fig, path)
 
 
@@ -200,14 +267,14 @@ def plot_gains(scores: list[dict[str, Any]], path: Path, caption: str = "",
     scenarios = [k[:-6] for k in (scores[0] if scores else {})
                  if k.endswith(" /hold") and k not in ("geomean /hold", "worst /hold")]
     fig, ax = plt.subplots(figsize=(8.5, 3.8))
-    names = [r["policy"] for r in shown]
+    colours = _colours(["hold"] + [r["policy"] for r in shown])
     width = 0.8 / max(len(shown), 1)
     for j, row in enumerate(shown):
         x = np.arange(len(scenarios)) + (j - (len(shown) - 1) / 2) * width
         ax.bar(x, [row[f"{s} /hold"] for s in scenarios], width,
-               color=_colour(row["policy"], names),
+               color=colours[row["policy"]],
                label=row["policy"] + ("" if row["eligible"] else " (not eligible)"))
-    ax.axhline(1.0, color=_COLOURS["hold"], lw=1.2, ls="--", label="hold = 1")
+    ax.axhline(1.0, color=colours["hold"], lw=1.2, ls="--", label="hold = 1")
     ax.set_xticks(np.arange(len(scenarios)), [t.replace(", ", "\n") for t in scenarios],
                   fontsize=7)
     ax.set_yscale("log")

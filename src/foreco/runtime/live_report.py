@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["added_latency_ns", "ideal_states", "run_metrics", "write_live_report"]
+__all__ = ["added_latency_ns", "ideal_states", "live_figure", "miss_spans", "run_metrics",
+           "write_live_report"]
 
 
 def ideal_states(commands: np.ndarray, servo) -> np.ndarray:
@@ -48,6 +49,29 @@ def added_latency_ns(agent_summary: dict, arrivals: np.ndarray, period_s: float)
     return arrivals[keep, 1] - (first["due0_ns"] + seq[keep] * period_ns)
 
 
+_DELIVERED = ("ON_TIME", "REJOIN")
+
+
+def miss_spans(status) -> list[tuple[int, int]]:
+    """The contiguous runs of missed slots of a run, as ``(first, end)`` slot indices (end
+    exclusive): every slot whose status is neither ON_TIME nor REJOIN (the slots counted as
+    ``missed``: forecast, held or stopped)."""
+    missed = np.array([name not in _DELIVERED for name in status], dtype=np.int8)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], missed, [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _union_spans(spans) -> list[tuple[int, int]]:
+    """Overlapping or touching spans merged (the misses of several runs of one scenario)."""
+    out: list[list[int]] = []
+    for a, b in sorted(spans):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
 def _percentiles_us(values_ns: np.ndarray) -> dict:
     if len(values_ns) == 0:
         return {"n": 0, "p50_us": None, "p99_us": None, "max_us": None}
@@ -73,10 +97,8 @@ def run_metrics(commands: np.ndarray, result: dict, servo, robot="niryo_one") ->
     status = list(result["status"][:n])
     counts = {name.lower(): status.count(name)
               for name in ("ON_TIME", "FORECAST", "HOLD", "STOPPED", "REJOIN")}
-    longest = run = 0
-    for name in status:
-        run = 0 if name in ("ON_TIME", "REJOIN") else run + 1
-        longest = max(longest, run)
+    spans = miss_spans(status)
+    longest = max((b - a for a, b in spans), default=0)
     return {
         "rmse_robot_mm": rmse_mm(fk(ideal[:m_robot]), fk(robot_q)) if m_robot else None,
         "rmse_commands_mm": rmse_mm(fk(commands[:m_exec]), fk(executed)) if m_exec else None,
@@ -87,6 +109,7 @@ def run_metrics(commands: np.ndarray, result: dict, servo, robot="niryo_one") ->
         "counts": {"ticks": len(status), **counts, "missed": len(status) - counts["on_time"]
                    - counts["rejoin"], "longest_burst": longest, "late": agent["late"],
                    "agent_deadline_misses": agent["agent_deadline_misses"]},
+        "missed_spans": [list(span) for span in spans],
         "tick_lateness": agent["tick_lateness"],
         "agent_added_latency": _percentiles_us(added_latency_ns(
             agent, result["robot"]["arrivals"], servo.period_s)),
@@ -110,6 +133,63 @@ def _table(runs: list[dict]) -> list[str]:
     return rows
 
 
+_VARIANT_STYLE = {"hold": dict(color="tab:red", ls="--"), "foreco": dict(color="tab:blue", ls="-")}
+_SPARE = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:cyan", "tab:olive")
+
+
+def live_figure(config, commands, servo, runs, folder: Path, robot):
+    """The live figure (a matplotlib Figure): per scenario (row) the end-effector x, y, z
+    (columns) of each variant's robot and of the ideal trajectory; the slots missed in the
+    scenario's runs (:func:`miss_spans`, merged over its variants) shaded light grey. The
+    joint states come from ``folder/joint_states-<scenario>-<variant>.npz``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fk = _fk(robot)
+    scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
+    variants = list(dict.fromkeys(r["variant"] for r in runs))
+    spare = iter(_SPARE)
+    styles = {v: _VARIANT_STYLE.get(v) or dict(color=next(spare, None), ls="-.") for v in variants}
+    ideal_xyz = fk(ideal_states(commands, servo)) * 1e3
+    t = np.arange(len(commands)) * config.period_s
+    fig, axes = plt.subplots(len(scenarios), 3, figsize=(13, 2.6 * len(scenarios)),
+                             squeeze=False, sharex=True)
+    handles: dict[str, object] = {}
+    for row, name in enumerate(scenarios):
+        spans = _union_spans(span for r in runs if r["scenario"] == name
+                             for span in r.get("missed_spans", ()))
+        for col in range(3):
+            ax = axes[row, col]
+            for a, b in spans:
+                patch = ax.axvspan(a * config.period_s, b * config.period_s, color="0.6",
+                                   alpha=0.3, lw=0, zorder=0)
+                handles.setdefault("missed commands", patch)
+            ax.plot(t, ideal_xyz[:, col], color="k", lw=0.8, alpha=0.6, label="ideal")
+        for r in (r for r in runs if r["scenario"] == name):
+            xyz = fk(np.load(folder / f"joint_states-{name}-{r['variant']}.npz")["q"]) * 1e3
+            for col in range(3):
+                axes[row, col].plot(t[:len(xyz)], xyz[:len(t), col], lw=1.0,
+                                    label=f"{r['variant']} ({r['rmse_robot_mm']:.1f} mm)",
+                                    **styles[r["variant"]])
+        for col, axis in enumerate("xyz"):
+            axes[row, col].set_ylabel(f"{name}: {axis} (mm)")
+            axes[row, col].grid(True, alpha=0.3)
+        # the RMSE per variant differs by scenario: a small legend right of each row
+        lines, labels = axes[row, 2].get_legend_handles_labels()
+        axes[row, 2].legend(lines, labels, fontsize=7, loc="upper left",
+                            bbox_to_anchor=(1.02, 1.0), frameon=False)
+    for col in range(3):
+        axes[-1, col].set_xlabel("time (s)")
+    fig.suptitle("foreco live: end-effector trajectory, without (hold) and with FoReCo")
+    fig.tight_layout()
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper right",
+                   bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
+    return fig
+
+
 def _figure(config, commands, servo, runs, path: Path, robot) -> str | None:
     try:
         import matplotlib
@@ -118,32 +198,11 @@ def _figure(config, commands, servo, runs, path: Path, robot) -> str | None:
         import matplotlib.pyplot as plt
     except ImportError:
         return "matplotlib is not installed: no figure"
-    fk = _fk(robot)
-    scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
-    ideal_xyz = fk(ideal_states(commands, servo)) * 1e3
-    t = np.arange(len(commands)) * config.period_s
-    fig, axes = plt.subplots(len(scenarios), 3, figsize=(13, 2.6 * len(scenarios)),
-                             squeeze=False, sharex=True)
-    for row, name in enumerate(scenarios):
-        for r in (r for r in runs if r["scenario"] == name):
-            xyz = fk(np.load(path.parent / f"joint_states-{name}-{r['variant']}.npz")["q"]) * 1e3
-            for col in range(3):
-                axes[row, col].plot(t[:len(xyz)], xyz[:len(t), col],
-                                    label=f"{r['variant']} ({r['rmse_robot_mm']:.1f} mm)",
-                                    lw=1.0, ls="--" if r["variant"] == "hold" else "-")
-        for col, axis in enumerate("xyz"):
-            ax = axes[row, col]
-            ax.plot(t, ideal_xyz[:, col], color="k", lw=0.8, alpha=0.6, label="ideal")
-            ax.set_ylabel(f"{name}: {axis} (mm)")
-        axes[row, 0].legend(fontsize=7, loc="best")
-    for col in range(3):
-        axes[-1, col].set_xlabel("time (s)")
-    fig.suptitle("foreco live: end-effector trajectory, without (hold) and with FoReCo")
-    fig.tight_layout()
+    fig = live_figure(config, commands, servo, runs, path.parent, robot)
     from foreco.fileio import atomic_open
 
     with atomic_open(path) as handle:
-        fig.savefig(handle, format="png", dpi=110)
+        fig.savefig(handle, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return None
 
