@@ -12,6 +12,7 @@ the methods, never by ``import foreco``.
 
 from __future__ import annotations
 
+import contextlib
 import re
 from typing import Any, Callable, Iterable, Iterator
 
@@ -50,6 +51,35 @@ def check_scheduler_address(address: str) -> str:
         raise ConfigError(f"'address' must be a Dask scheduler address like 'tcp://HOST:PORT' "
                           f"(scheme one of {', '.join(_SCHEMES)}), got {address!r}")
     return text
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block ends, then deliver them.
+
+    ``LocalCluster`` interrupted while its workers start leaves a cluster that
+    ``distributed`` can no longer close (its exit hook then fails with ``AssertionError:
+    Status.init``), so a Ctrl-C or SIGTERM then waits the second or two the start takes.
+    Only the Python handlers change (no signal mask), so the worker processes are not
+    affected; outside the main thread this does nothing.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, lambda signum, _frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(caught):
+            signal.raise_signal(sig)
 
 
 class DaskExecutor:
@@ -119,16 +149,25 @@ class DaskExecutor:
             return self
         import os
 
+        import logging
+
         n_workers = self.n_workers if self.n_workers is not None else (os.cpu_count() or 1)
-        self._cluster = distributed.LocalCluster(
-            n_workers=n_workers, threads_per_worker=self.threads_per_worker, host="127.0.0.1",
-            processes=True, dashboard_address="127.0.0.1:0")  # loopback, any free port
-        try:
-            self._client = distributed.Client(self._cluster)
-        except BaseException:
-            self._cluster.close()
-            self._cluster = None
-            raise
+        # Its worker processes end with this process even on SIGKILL (distributed's own
+        # parent-alive pipe, tests/experiments/test_sweep_signals.py); a stop (SIGTERM,
+        # Ctrl-C) cancels the tasks and close() shuts the cluster down. Errors only from the
+        # cluster's loggers: a stop otherwise logs a warning per cancelled task.
+        with _signals_deferred():  # a cluster stopped half-started cannot be closed
+            self._cluster = distributed.LocalCluster(
+                n_workers=n_workers, threads_per_worker=self.threads_per_worker,
+                host="127.0.0.1", processes=True,
+                dashboard_address="127.0.0.1:0",  # loopback, any free port
+                silence_logs=logging.ERROR)
+            try:
+                self._client = distributed.Client(self._cluster)
+            except BaseException:
+                self._cluster.close()
+                self._cluster = None
+                raise
         return self
 
     def map(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
