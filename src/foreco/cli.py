@@ -569,7 +569,8 @@ def _live(args: argparse.Namespace) -> int:
                         output_dir=args.output_dir, figure=not args.no_figure,
                         transport=args.transport, period_s=_period_arg(args),
                         pauses=args.pauses, robot=args.robot)
-    run_live(config)
+    data = run_live(config)  # checks everything, then writes into a new live-* folder
+    print(f"live: results in {data['run_dir']}")
     return 0
 
 
@@ -901,7 +902,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "widened to the recording bound the agent")
     live.add_argument("--policy", help="FoReCo's policy: auto (default: calibrated with its VAR), "
                                        "plain, or switches as JSON")
-    live.add_argument("--output-dir", default="results/live")
+    live.add_argument("--output-dir", default="results",
+                      help="parent folder: each run writes into a new "
+                           "OUTPUT_DIR/live-YYYYmmdd-HHMMSS[-N]")
     live.add_argument("--no-figure", action="store_true")
     live.add_argument("--transport", default="udp", choices=("udp", "zenoh", "ros1"),
                       help="what the four components talk over (ros1: needs ROS_MASTER_URI)")

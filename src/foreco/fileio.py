@@ -96,3 +96,22 @@ def check_output_folder(path: str | os.PathLike[str], name: str = "output_dir") 
         raise ConfigError(f"'{name}' = {str(path)!r} is a file, not a folder")
     _probe_folder(target, name, str(path))
     return target
+
+
+def new_run_dir(root: str | os.PathLike[str], prefix: str = "") -> Path:
+    """Create and return a new folder ``root/<prefix>YYYYmmdd-HHMMSS`` (``-1``, ``-2``, ...
+    appended when that name is taken): each run writes into a folder of its own, never over
+    an earlier run's files. ``root`` is created if needed."""
+    from datetime import datetime
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    stamp = f"{prefix}{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    run_dir, suffix = root / stamp, 1
+    while True:
+        try:
+            run_dir.mkdir()                # atomic: two runs in the same second get two folders
+            return run_dir
+        except FileExistsError:
+            run_dir = root / f"{stamp}-{suffix}"
+            suffix += 1

@@ -13,13 +13,19 @@ from foreco.errors import ConfigError
 from tests.runtime.live_helpers import model_file  # noqa: F401
 
 
+def run_dir(parent):
+    """The one ``live-*`` folder a ``foreco live --output-dir PARENT`` run made."""
+    (folder,) = sorted(parent.glob("live-*"))
+    return folder
+
+
 @pytest.mark.parametrize("transport", ["udp", "zenoh"])
 def test_foreco_live_cli_short_run(tmp_path, model_file, capsys, transport):
-    out = tmp_path / "live"
     code = main(["live", "--duration", "3", "--scenarios", "bursts5", "--model-file",
                  str(model_file), "--source", "synthetic:inexperienced:900:1", "--start", "600",
-                 "--output-dir", str(out), "--transport", transport])
+                 "--output-dir", str(tmp_path), "--transport", transport])
     assert code == 0
+    out = run_dir(tmp_path)
     data = json.loads((out / "live.json").read_text())
     assert transport in (out / "live.md").read_text().lower()
     assert data["seed"] == 0 and data["foreco_version"] and data["config"]["transport"] == transport
@@ -35,7 +41,8 @@ def test_foreco_live_cli_short_run(tmp_path, model_file, capsys, transport):
         assert run["transport"] == run["agent"]["transport"] == transport
     hold, foreco = data["runs"]
     assert hold["counts"]["forecast"] == 0 and foreco["counts"]["forecast"] > 0
-    assert "report" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "report" in printed and f"results in {out}" in printed
 
 
 # ---------------------------------------------------------------------------------------------
@@ -100,7 +107,7 @@ def test_live_refuses_a_model_trained_at_another_period(tmp_path, model_file, ca
     assert code == 2
     err = capsys.readouterr().err
     assert str(model_file) in err and "20 ms" in err and "150 ms" in err
-    assert not (tmp_path / "live" / "live.json").exists()
+    assert not list((tmp_path / "live").glob("live-*"))  # refused before a run folder
 
 
 @pytest.mark.parametrize("steps", [[], ["--forecast-steps", "3"]])
@@ -128,10 +135,10 @@ def test_foreco_live_runs_a_recording_at_its_period(tmp_path, capsys):
 
     path = _recording(tmp_path)
     model = VAR(lags=3).fit(load_recording(path)).save(tmp_path / "var150.npz")
-    out = tmp_path / "live"
     assert main(["live", "--duration", "1.5", "--scenarios", "perfect", "--source", str(path),
-                 "--start", "30", "--model-file", str(model), "--output-dir", str(out),
-                 "--no-figure"]) == 0
+                 "--start", "30", "--model-file", str(model), "--output-dir",
+                 str(tmp_path / "live"), "--no-figure"]) == 0
+    out = run_dir(tmp_path / "live")
     data = json.loads((out / "live.json").read_text())
     assert data["config"]["period_s"] == pytest.approx(0.15) and data["n_commands"] == 10
     assert data["servo"]["period_s"] == pytest.approx(0.15)

@@ -178,6 +178,7 @@ def test_foreco_live_on_a_piper_recording(piper_folder, tmp_path):
     assert main(["live", "--duration", "1.4", "--scenarios", "perfect", "--source",
                  str(piper_folder), "--robot", "piper", "--start", "20", "--model-file",
                  str(path), "--output-dir", str(out), "--no-figure"]) == 0
+    (out,) = out.glob("live-*")  # each run writes into a new live-<timestamp> folder
     data = json.loads((out / "live.json").read_text())
     assert data["config"]["robot"] == "piper" and "mapped into the joints" in data["notes"][0]
     assert "kinematics of `piper`" in (out / "live.md").read_text()

@@ -80,7 +80,9 @@ class LiveConfig:
     t_if_s: float = 0.01
     queue_size: int = 10
     authenticate: bool = True
-    output_dir: str = "results/live"
+    #: the parent folder: each run writes into a new ``<output_dir>/live-YYYYmmdd-HHMMSS``
+    #: (see :func:`run_live`); the auto-trained VAR is cached in ``<output_dir>/cache``
+    output_dir: str = "results"
     figure: bool = True
     transport: str = "udp"
     pauses: str = "split"
@@ -347,20 +349,16 @@ def _run_wired(commands, link_config, setup, servo, key, wiring, delays, idle) -
 
 
 def _var_model(config: LiveConfig):
-    """``(model, note)``: the model file (checked against the period), or VAR(lags) trained on
-    the synthetic experienced operator at the period (cached under the output folder)."""
-    from foreco.forecast import check_model_period, load_forecaster
-
-    if config.model_file:
-        model = load_forecaster(config.model_file)
-        return model, check_model_period(model, config.period_s,
-                                         f"model file {config.model_file!r}")
+    """``(model, note)``: VAR(lags) trained on the synthetic experienced operator at the period
+    (cached in ``<output_dir>/cache``), the FoReCo model of a run without ``model_file``."""
     from foreco.experiments.datasets import DatasetConfig, operator_at_period
+    from foreco.forecast import load_forecaster
     from foreco.forecast.var import VAR
 
     note = (f"FoReCo model: VAR({config.lags}) trained on the synthetic experienced operator at "
             f"{config.period_s * 1e3:.4g} ms (--model-file for one trained on your operator)")
-    path = Path(config.output_dir) / f"var{config.lags}-auto-experienced-p{config.period_s:g}.npz"
+    path = (Path(config.output_dir) / "cache"
+            / f"var{config.lags}-auto-experienced-p{config.period_s:g}.npz")
     if path.is_file():
         return load_forecaster(path), note
     from foreco.experiments.variants import calibration_split
@@ -376,10 +374,69 @@ def _var_model(config: LiveConfig):
     return model, note + (f"; {made}" if made else "")
 
 
-def run_live(config: LiveConfig, log=print) -> dict:
-    """Every scenario, without and with FoReCo; writes ``live.json``, ``live.md``, joint
-    states and the figure into ``config.output_dir``; returns the report data."""
+def _prepare(config: LiveConfig, base, log):
+    """``(hold, foreco)``: the two agents' setups, loaded and checked by
+    :func:`~foreco.runtime.agent_config.prepare_agent` exactly as ``foreco agent`` checks its
+    own (a model file that is missing, corrupt, for another number of joints or trained at
+    another period is a ConfigError); its warnings are logged as ``live: warning: ...``."""
+    import contextlib
+    import io
+
     from foreco.runtime.agent_config import prepare_agent
+
+    def prepare(agent_config):
+        with contextlib.redirect_stderr(io.StringIO()):  # its warnings: logged below, as live's
+            setup = prepare_agent(agent_config)
+        for note in setup.warnings:
+            log(f"live: warning: {note}")
+        return setup
+
+    hold = prepare(base)
+    if config.model_file:
+        # FoReCo runs --policy, else the model's calibrated policy (as 'foreco agent' does)
+        return hold, prepare(dataclasses.replace(base, model_file=config.model_file,
+                                                 policy=config.policy)), None
+    model, note = _var_model(config)
+    wanted = config.policy if config.policy is not None else model.recovery_policy_
+    foreco = prepare(dataclasses.replace(base, policy=wanted))
+    foreco.forecaster = model
+    return hold, foreco, note
+
+
+def _check_commands(config: LiveConfig, commands: np.ndarray, setups) -> None:
+    """Every command the controller will send lies inside the bounds of each agent's decoder
+    (plus its tolerance): else the agent would refuse them; a DataError naming the first."""
+    from foreco.errors import DataError
+
+    for variant, setup in setups:
+        limits = setup.decoder.limits
+        if limits is None:
+            continue
+        tol = setup.decoder.tolerance
+        lower, upper = np.asarray(limits[0], float), np.asarray(limits[1], float)
+        bad = (commands < lower - tol) | (commands > upper + tol)
+        if bad.any():
+            row, joint = (int(v) for v in np.argwhere(bad)[0])
+            raise DataError(f"'live.source' = {config.source!r}: command {config.start + row} "
+                            f"joint {joint + 1} = {commands[row, joint]:.6g} rad lies outside "
+                            f"the {variant} agent's bounds [{lower[joint]:.6g}, "
+                            f"{upper[joint]:.6g}] rad (tolerance {tol:g}); its decoder would "
+                            f"refuse it ({int(bad.any(axis=1).sum())} of {len(commands)} "
+                            f"commands are outside)")
+
+
+def run_live(config: LiveConfig, log=print) -> dict:
+    """Every scenario, without and with FoReCo; returns the report data.
+
+    Everything is loaded and checked first (the transport, the source, both agents as
+    ``foreco agent`` checks them, the source against their bounds, every scenario); only then
+    is a new folder ``<config.output_dir>/live-YYYYmmdd-HHMMSS`` (``-N`` when taken) created
+    (:func:`foreco.fileio.new_run_dir`), into which ``live.json``, ``live.md``, the joint states
+    and the figure are written; a run that fails part-way removes it. The returned data has
+    ``run_dir``, that folder."""
+    import shutil
+
+    from foreco.fileio import new_run_dir
     from foreco.runtime.live_report import run_metrics, write_live_report
     from foreco.runtime.robot import save_joint_states
     from foreco.runtime.servo import ServoConfig
@@ -392,11 +449,10 @@ def run_live(config: LiveConfig, log=print) -> dict:
 
         open_transport(TransportConfig(kind=config.transport, ros_node="foreco_live")).close()
     config, replay, robot = _resolve(config)
-    out_dir = Path(config.output_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     commands = replay.window(config.start, config.n_commands)
     notes = [replay.note + f"; this run: commands {config.start}..{config.start + len(commands) - 1}"
              f" ({len(commands)} at {config.period_s * 1e3:.4g} ms)"]
+    links = {name: scenario_link(config, name) for name in config.scenarios}
     # the arm's URDF velocity limits; ~1 ms internal steps that divide the period (15 fps:
     # 66.7 ms = 67 steps of 0.995 ms)
     substeps = max(1, round(config.period_s / 0.001))
@@ -406,38 +462,41 @@ def run_live(config: LiveConfig, log=print) -> dict:
                         initial_position=tuple(commands[0]), robot=config.robot)
     key = secrets.token_bytes(32) if config.authenticate and config.transport != "ros1" else None
     base = live_agent_config(config, replay, robot)
-    hold = prepare_agent(base)
-    model, model_note = _var_model(config)
-    # FoReCo runs --policy, else the model's calibrated policy (as 'foreco agent' does)
-    wanted = config.policy if config.policy is not None else model.recovery_policy_
-    foreco = prepare_agent(dataclasses.replace(base, policy=wanted))
-    foreco.forecaster = model
+    hold, foreco, model_note = _prepare(config, base, log)
+    _check_commands(config, commands, (("hold", hold), ("foreco", foreco)))
     notes += [model_note] if model_note else []
-    for note in notes:
-        log(f"live: {note}")
     for item in (hold, foreco):
         if key is not None:
             item.decoder = type(item.decoder)(commands.shape[1], key=key,
                                               limits=item.decoder.limits,
                                               tolerance=item.decoder.tolerance)
             item.key = key
-    runs = []
-    for name in config.scenarios:
-        link_config = scenario_link(config, name)
-        for variant, setup in (("hold", hold), ("foreco", foreco)):
-            setup.decoder.guard.reset()
-            setup.decoder.reset_counters()
-            log(f"live: {name} / {variant}: {config.duration_s:g} s ...")
-            result = run_pipeline(commands, link_config, setup, servo, key, config.transport)
-            metrics = run_metrics(commands, result, servo, robot)
-            runs.append({"scenario": name, "variant": variant, "transport": config.transport,
-                         "link_config": link_config.to_dict(),
-                         "policy": setup.policy.label(), "forecaster": repr(setup.forecaster),
-                         **metrics, "agent": result["agent"], "link": result["link"],
-                         "controller": result["controller"]})
-            save_joint_states({**result["robot"], "executed": result["executed"]},
-                              out_dir / f"joint_states-{name}-{variant}.npz")
-            log(f"live: {name} / {variant}: rmse robot {metrics['rmse_robot_mm']:.2f} mm, "
-                f"commands {metrics['rmse_commands_mm']:.2f} mm")
-    return write_live_report(config, commands, servo, runs, out_dir, log=log, notes=notes,
-                             robot=robot)
+    out_dir = new_run_dir(config.output_dir, "live-")  # every check has passed
+    log(f"live: writing into {out_dir}")
+    for note in notes:
+        log(f"live: {note}")
+    try:
+        runs = []
+        for name, link_config in links.items():
+            for variant, setup in (("hold", hold), ("foreco", foreco)):
+                setup.decoder.guard.reset()
+                setup.decoder.reset_counters()
+                log(f"live: {name} / {variant}: {config.duration_s:g} s ...")
+                result = run_pipeline(commands, link_config, setup, servo, key, config.transport)
+                metrics = run_metrics(commands, result, servo, robot)
+                runs.append({"scenario": name, "variant": variant,
+                             "transport": config.transport,
+                             "link_config": link_config.to_dict(),
+                             "policy": setup.policy.label(), "forecaster": repr(setup.forecaster),
+                             **metrics, "agent": result["agent"], "link": result["link"],
+                             "controller": result["controller"]})
+                save_joint_states({**result["robot"], "executed": result["executed"]},
+                                  out_dir / f"joint_states-{name}-{variant}.npz")
+                log(f"live: {name} / {variant}: rmse robot {metrics['rmse_robot_mm']:.2f} mm, "
+                    f"commands {metrics['rmse_commands_mm']:.2f} mm")
+        data = write_live_report(config, commands, servo, runs, out_dir, log=log, notes=notes,
+                                 robot=robot)
+    except BaseException:
+        shutil.rmtree(out_dir, ignore_errors=True)  # no half-written run folder
+        raise
+    return {**data, "run_dir": str(out_dir)}
