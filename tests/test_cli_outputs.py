@@ -143,3 +143,11 @@ def test_train_refuses_implausible_periods_and_data_outside_the_limits(tmp_path,
 def test_negative_and_infinite_settings_are_refused(argv, match, capsys):
     assert main(argv) == 2
     assert match in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--workers", "--dask-workers"])
+@pytest.mark.parametrize("value", ["0", "-2"])
+def test_sweep_worker_counts_are_checked_before_work(tmp_path, capsys, flag, value):
+    assert main(["sweep", "--quick", flag, value, "--output-dir", str(tmp_path / "s")]) == 2
+    assert f"'{flag}' must be >= 1, got {value}" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

@@ -305,6 +305,10 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.scheduler and args.dask_workers:
         raise ValueError("give either --scheduler or --dask-workers, not both")
     output_dir = args.output_dir or f"results/sweep-{sweep.spec_hash(spec)}"
+    for flag in ("workers", "dask_workers"):
+        value = getattr(args, flag, None)
+        if value is not None and value < 1:
+            raise ValueError(f"'--{flag.replace('_', '-')}' must be >= 1, got {value}")
     from foreco.fileio import check_output_folder
 
     check_output_folder(output_dir, "--output-dir")      # before any work
