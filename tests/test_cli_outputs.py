@@ -151,3 +151,25 @@ def test_sweep_worker_counts_are_checked_before_work(tmp_path, capsys, flag, val
     assert main(["sweep", "--quick", flag, value, "--output-dir", str(tmp_path / "s")]) == 2
     assert f"'{flag}' must be >= 1, got {value}" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_quick_composes_with_a_config_file(tmp_path):
+    """--quick with --config: the preset first, then the file's values on top."""
+    from foreco.config import load_toml_config
+    from foreco.experiments import sweep
+    from foreco.experiments.demo import DemoConfig, quick_config
+
+    demo_file = tmp_path / "demo.toml"
+    demo_file.write_text("[controlled]\nruns = 2\n")
+    preset = quick_config(DemoConfig())
+    config = load_toml_config(DemoConfig, demo_file, base=preset)
+    assert config.controlled.runs == 2                      # the file wins
+    assert config.accuracy == preset.accuracy and config.data == preset.data   # the rest: quick
+    assert config.controlled.burst_lengths == preset.controlled.burst_lengths
+    sweep_file = tmp_path / "sweep.toml"
+    sweep_file.write_text("repetitions = 7\n")
+    spec = load_toml_config(sweep.SweepSpec, sweep_file, base=sweep.quick_spec())
+    assert spec.repetitions == 7 and spec.n_commands == sweep.quick_spec().n_commands
+    sweep_file.write_text("repetitions = true\n")
+    with pytest.raises(ConfigError, match="'repetitions' must be a number"):
+        load_toml_config(sweep.SweepSpec, sweep_file, base=sweep.quick_spec())

@@ -15,9 +15,12 @@ def _demo(args: argparse.Namespace) -> int:
     from foreco.config import load_toml_config
     from foreco.experiments.demo import DemoConfig, quick_config, run_demo
 
-    config = load_toml_config(DemoConfig, args.config) if args.config else DemoConfig()
-    if args.quick:
-        config = quick_config(config)
+    # --quick with --config: the preset first, then the file's values on top
+    preset = quick_config(DemoConfig()) if args.quick else None
+    if args.config:
+        config = load_toml_config(DemoConfig, args.config, base=preset)
+    else:
+        config = preset or DemoConfig()
     if args.seed is not None:
         config = dataclasses.replace(
             config, data=dataclasses.replace(config.data, seed=args.seed),
@@ -51,12 +54,14 @@ def _evaluate(args: argparse.Namespace) -> int:
             values[name] = getattr(args, name)
     if args.sweep:
         values["sweep"] = True
+    # --quick with --config: the preset first, then the file's values (and the flags) on top
     if args.config:
-        config = load_toml_config(EvaluateConfig, args.config, overrides=values)
+        preset = quick_config(EvaluateConfig(data=args.data)) if args.quick else None
+        config = load_toml_config(EvaluateConfig, args.config, overrides=values, base=preset)
     else:
         config = EvaluateConfig(**values)
-    if args.quick:
-        config = quick_config(config)
+        if args.quick:
+            config = quick_config(config)
     run_evaluate(config, show_progress=not args.no_progress)
     return 0
 
@@ -293,15 +298,18 @@ def _sweep(args: argparse.Namespace) -> int:
 
         print(f"report: {write_report(args.results_dir)}")
         return 0
-    spec = load_toml_config(sweep.SweepSpec, args.config) if args.config else sweep.SweepSpec()
+    # --quick with --config: the preset first, then the file's values on top
+    preset = sweep.quick_spec() if args.quick else None
+    if args.config:
+        spec = load_toml_config(sweep.SweepSpec, args.config, base=preset)
+    else:
+        spec = preset or sweep.SweepSpec()
     overrides = {"test_trajectory": args.test_data, "train_trajectory": args.train_data,
                  "period_s": None if args.period_ms is None else args.period_ms / 1e3,
                  "robot": args.robot}
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
         spec = dataclasses.replace(spec, **overrides)
-    if args.quick:
-        spec = sweep.quick_spec(spec)
     if args.scheduler and args.dask_workers:
         raise ValueError("give either --scheduler or --dask-workers, not both")
     output_dir = args.output_dir or f"results/sweep-{sweep.spec_hash(spec)}"

@@ -57,10 +57,36 @@ def _check_scalar(hint: Any, value: Any, where: str) -> None:
         raise ConfigError(f"{where} must be a finite number, got {value!r}")
 
 
+def config_with(base: C, values: Mapping[str, Any], where: str = "config") -> C:
+    """``base`` with ``values`` applied on top (nested tables field by field): a preset first,
+    then a file's values. Unknown keys and bad scalars raise ConfigError, as in
+    :func:`config_from_mapping`."""
+    fields = {f.name for f in dataclasses.fields(base)}
+    unknown = sorted(set(values) - fields)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(fields)}")
+    hints = typing.get_type_hints(type(base))
+    changes: dict[str, Any] = {}
+    for key, value in values.items():
+        current = getattr(base, key)
+        if dataclasses.is_dataclass(current) and isinstance(value, Mapping):
+            changes[key] = config_with(current, value, f"{where}.{key}")
+        elif isinstance(value, list):
+            changes[key] = tuple(value)
+        else:
+            _check_scalar(hints.get(key), value, f"{where}: '{key}'")
+            changes[key] = value
+    try:
+        return dataclasses.replace(base, **changes)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+
+
 def load_toml_config(cls: type[C], path: str | Path, section: str | None = None,
-                     overrides: dict[str, Any] | None = None) -> C:
+                     overrides: dict[str, Any] | None = None, base: Any = None) -> C:
     """Read ``cls`` from a TOML file (optionally from one ``[section]``); ``overrides`` (for
-    example command-line flags) replace the file's top-level values."""
+    example command-line flags) replace the file's top-level values. With ``base`` (a preset
+    such as ``--quick``'s) the file's values are applied on top of it (:func:`config_with`)."""
     source = Path(path)
     try:
         data = tomllib.loads(source.read_text())
@@ -79,6 +105,8 @@ def load_toml_config(cls: type[C], path: str | Path, section: str | None = None,
         data = data[section]
     if overrides:
         data = {**data, **overrides}
+    if base is not None:
+        return config_with(base, data, where=str(source))
     return config_from_mapping(cls, data, where=str(source))
 
 
