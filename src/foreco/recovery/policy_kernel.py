@@ -56,7 +56,6 @@ of settled on-time stretches is not needed: the kernel executes each slot as the
 from __future__ import annotations
 
 import math
-import types
 from typing import Any
 
 import numpy as np
@@ -64,6 +63,7 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster
 from foreco.forecast.simple import Hold
+from foreco.jit import rebind
 from foreco.recovery.compiled import linear_form
 from foreco.recovery.limits import LimitClamp
 from foreco.recovery.policy import RecoveryPolicy
@@ -434,17 +434,6 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
 _COMPILED: dict[str, Any] = {}
 
 
-def _rebind(function: Any, **names: Any) -> Any:
-    """``function`` with some of its globals replaced (the compiled helpers it calls)."""
-    scope = dict(function.__globals__)
-    scope.update(names)
-    copy = types.FunctionType(function.__code__, scope, function.__name__,
-                              function.__defaults__, function.__closure__)
-    copy.__qualname__ = function.__qualname__
-    copy.__module__ = function.__module__
-    return copy
-
-
 def _numba_kernel() -> Any:
     """:func:`_policy_recovery` compiled, calling compiled helpers (on first use, or loaded
     from numba's on-disk cache)."""
@@ -456,11 +445,11 @@ def _numba_kernel() -> Any:
         for helper in (_max, _min, _clip, _sign):
             helpers[helper.__name__] = jit(helper)
         helpers["_brake_speed"] = jit(_brake_speed)
-        helpers["_clamp_joint"] = jit(_rebind(_clamp_joint, **helpers))
+        helpers["_clamp_joint"] = jit(rebind(_clamp_joint, **helpers))
         helpers["_coast"] = jit(_coast)
-        helpers["_approach"] = jit(_rebind(_approach, **helpers))
+        helpers["_approach"] = jit(rebind(_approach, **helpers))
         helpers["_implausible"] = jit(_implausible)
-        _COMPILED["kernel"] = jit(_rebind(_policy_recovery, **helpers))
+        _COMPILED["kernel"] = jit(rebind(_policy_recovery, **helpers))
     return _COMPILED["kernel"]
 
 

@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import types
 from typing import Any
 
 import numpy as np
 
 from foreco.errors import ConfigError
+from foreco.jit import rebind
 
 ENGINES = ("auto", "numba", "numpy")
 
@@ -293,17 +293,6 @@ def _arm_windows(sent, executed, offset, initial, ref_q, ref_v, ref_i,  # noqa: 
 _COMPILED: dict[str, Any] = {}
 
 
-def _rebind(function: Any, **names: Any) -> Any:
-    """``function`` with some of its globals replaced (what the compiled copy calls)."""
-    scope = dict(function.__globals__)
-    scope.update(names)
-    copy = types.FunctionType(function.__code__, scope, function.__name__,
-                              function.__defaults__, function.__closure__)
-    copy.__qualname__ = function.__qualname__
-    copy.__module__ = function.__module__
-    return copy
-
-
 def _compiled(name: str) -> Any:
     """The numba-compiled ``"servo"`` (:func:`_scalar_kernel`, calling a compiled, inlined
     :func:`_joint_period`) or ``"arm"`` (:func:`_arm_windows`, calling a compiled, inlined
@@ -313,8 +302,8 @@ def _compiled(name: str) -> Any:
 
         jit = numba.njit(cache=True, nogil=True)
         inline = numba.njit(cache=True, nogil=True, inline="always")
-        _COMPILED["servo"] = jit(_rebind(_scalar_kernel, _joint_period=inline(_joint_period)))
-        _COMPILED["arm"] = jit(_rebind(_arm_windows, _joints_period=inline(_joints_period)))
+        _COMPILED["servo"] = jit(rebind(_scalar_kernel, _joint_period=inline(_joint_period)))
+        _COMPILED["arm"] = jit(rebind(_arm_windows, _joints_period=inline(_joints_period)))
     return _COMPILED[name]
 
 
