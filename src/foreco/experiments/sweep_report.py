@@ -273,6 +273,21 @@ def _format_value(value: float) -> str:
 # figure
 
 
+def _panel_grid(plt: Any, n_rows: int, robots: np.ndarray, t_if: np.ndarray, p_if: np.ndarray,
+                margin_in: tuple[float, float]) -> tuple[Any, Any, int]:
+    """Figure and axes of a heatmap grid (rows x robot counts), sized to the cells, and the
+    font size of the cell labels; ``margin_in``: extra width and height (colour bar, titles)."""
+    cell_in = 0.52 if max(t_if.size, p_if.size) > 6 else 0.8
+    panel_w = max(3.2, cell_in * t_if.size + 1.1)
+    panel_h = max(2.8, cell_in * p_if.size + 0.9)
+    fig, axes = plt.subplots(n_rows, robots.size,
+                             figsize=(panel_w * robots.size + margin_in[0],
+                                      panel_h * n_rows + margin_in[1]),
+                             squeeze=False, layout="constrained")
+    n_cells = t_if.size * p_if.size
+    return fig, axes, 8 if n_cells <= 36 else 7 if n_cells <= 120 else 6
+
+
 def plot_heatmaps(means: Any, path: str | Path, caption: str = "") -> Path:
     """The paper's sweep figure: mean RMSE heatmaps, rows = policies, columns = robot counts.
 
@@ -322,14 +337,7 @@ def plot_heatmaps(means: Any, path: str | Path, caption: str = "") -> Path:
     norm = LogNorm(vmin=vmin, vmax=vmax)
     cmap = plt.get_cmap("viridis").with_extremes(bad="lightgrey")
 
-    n_rows, n_cols = len(policies), robots.size
-    cell_in = 0.52 if max(t_if.size, p_if.size) > 6 else 0.8
-    panel_w = max(3.2, cell_in * t_if.size + 1.1)
-    panel_h = max(2.8, cell_in * p_if.size + 0.9)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(panel_w * n_cols + 1.2, panel_h * n_rows + 0.8),
-                             squeeze=False, layout="constrained")
-    n_cells = t_if.size * p_if.size
-    font = 8 if n_cells <= 36 else 7 if n_cells <= 120 else 6
+    fig, axes, font = _panel_grid(plt, len(policies), robots, t_if, p_if, (1.2, 0.8))
     image = None
     for i, policy in enumerate(policies):
         for j, r in enumerate(robots):
@@ -354,7 +362,7 @@ def plot_heatmaps(means: Any, path: str | Path, caption: str = "") -> Path:
                           rotation=45 if t_if.size > 5 else 0, fontsize=7)
             ax.set_yticks(np.arange(p_if.size), [f"{p:.3g}" for p in p_if], fontsize=7)
             ax.set_title(f"{policy_display_name(policy)} - {int(r)} robots", fontsize=9)
-            if i == n_rows - 1:
+            if i == axes.shape[0] - 1:
                 ax.set_xlabel("interference duration $t_{if}$ [ms]", fontsize=8)
             if j == 0:
                 ax.set_ylabel("interference probability $p_{if}$", fontsize=8)
@@ -817,14 +825,7 @@ def plot_ratio_heatmaps(means: Any, policy: str, path: str | Path, baseline: str
     cmap = plt.get_cmap("RdBu_r").with_extremes(bad="0.62")
     name = "Hold" if baseline == "hold" else baseline
 
-    n_rows, n_cols = len(grids), robots.size
-    cell_in = 0.52 if max(t_if.size, p_if.size) > 6 else 0.8
-    panel_w = max(3.2, cell_in * t_if.size + 1.1)
-    panel_h = max(2.8, cell_in * p_if.size + 0.9)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(panel_w * n_cols + 1.4, panel_h * n_rows + 1.1),
-                             squeeze=False, layout="constrained")
-    n_cells = t_if.size * p_if.size
-    font = 8 if n_cells <= 36 else 7 if n_cells <= 120 else 6
+    fig, axes, font = _panel_grid(plt, len(grids), robots, t_if, p_if, (1.4, 1.1))
     image = None
     for i, grid in enumerate(grids):
         for j, r in enumerate(robots):
@@ -864,7 +865,7 @@ def plot_ratio_heatmaps(means: Any, policy: str, path: str | Path, baseline: str
                           rotation=45 if t_if.size > 5 else 0, fontsize=7)
             ax.set_yticks(np.arange(p_if.size), [f"{p:.3g}" for p in p_if], fontsize=7)
             ax.set_title(f"{_SPACES.get(grid.column, grid.column)} - {int(r)} robots", fontsize=9)
-            if i == n_rows - 1:
+            if i == axes.shape[0] - 1:
                 ax.set_xlabel("interference duration $t_{if}$ [ms]", fontsize=8)
             if j == 0:
                 ax.set_ylabel("interference probability $p_{if}$", fontsize=8)

@@ -208,6 +208,22 @@ def _coast(executed, e, burst, after, factor, speed_limit, q_out, raw):  # noqa:
     return 1
 
 
+def _clamp_slot(q_out, executed, e, lower, upper, vmax, a_step, u, far, period,  # noqa: ANN001, ANN202
+                limited_q):
+    """The limits on one slot's command (``LimitClamp``): writes ``limited_q``; returns whether
+    it differs from ``q_out`` and whether ``q_out`` lies inside the position limits."""
+    changed = False
+    inside = True
+    for j in range(q_out.shape[0]):
+        limited_q[j] = _clamp_joint(q_out[j], executed[e - 1, j], executed[e - 2, j], lower[j],
+                                    upper[j], vmax[j], a_step[j], u[j], far[j], period)
+        if limited_q[j] != q_out[j]:
+            changed = True
+        if not (q_out[j] >= lower[j] and q_out[j] <= upper[j]):
+            inside = False
+    return changed, inside
+
+
 def _approach(executed, e, vt, vv, factor, burst, stop_after, u, period, q_out,  # noqa: ANN001, ANN202
               raw):
     """``RecoveryStream._approach``: the virtual operator ``vt`` moves on at ``vv`` decayed by
@@ -324,16 +340,8 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                             q_out[j] = q[i, j]
                     else:
                         is_command = False
-                changed = False
-                inside = True
-                for j in range(d):
-                    limited_q[j] = _clamp_joint(q_out[j], executed[e - 1, j], executed[e - 2, j],
-                                                lower[j], upper[j], vmax[j], a_step[j], u[j],
-                                                far[j], period)
-                    if limited_q[j] != q_out[j]:
-                        changed = True
-                    if not (q_out[j] >= lower[j] and q_out[j] <= upper[j]):
-                        inside = False
+                changed, inside = _clamp_slot(q_out, executed, e, lower, upper, vmax, a_step, u,
+                                              far, period, limited_q)
                 if own:            # the operator's own motion: executed as sent, reported
                     if changed or not inside:
                         beyond += 1
@@ -392,13 +400,8 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                     for j in range(d):
                         q_out[j] = executed[e - 1, j] + gain * (raw[j] - history[h - 1, j])
             if limits:
-                changed = False
-                for j in range(d):
-                    limited_q[j] = _clamp_joint(q_out[j], executed[e - 1, j], executed[e - 2, j],
-                                                lower[j], upper[j], vmax[j], a_step[j], u[j],
-                                                far[j], period)
-                    if limited_q[j] != q_out[j]:
-                        changed = True
+                changed, _ = _clamp_slot(q_out, executed, e, lower, upper, vmax, a_step, u, far,
+                                         period, limited_q)
                 if changed:
                     n_limited += 1
                     for j in range(d):
@@ -446,6 +449,7 @@ def _numba_kernel() -> Any:
             helpers[helper.__name__] = jit(helper)
         helpers["_brake_speed"] = jit(_brake_speed)
         helpers["_clamp_joint"] = jit(rebind(_clamp_joint, **helpers))
+        helpers["_clamp_slot"] = jit(rebind(_clamp_slot, **helpers))
         helpers["_coast"] = jit(_coast)
         helpers["_approach"] = jit(rebind(_approach, **helpers))
         helpers["_implausible"] = jit(_implausible)
