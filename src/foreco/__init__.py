@@ -7,13 +7,7 @@ functions that need them.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("foreco")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
-
+from foreco._version import __version__
 from foreco.errors import ConfigError, DataError, ForecoError, NotFittedError, ProtocolError
 
 __all__ = [

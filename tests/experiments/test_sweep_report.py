@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -362,3 +363,18 @@ def test_write_report_ratios_with_only_hold_and_var(tmp_path):
     # var / hold = (3 - i + j/2) / (2 (i+1)(j+1)): 1.5 at (1 ms, 0.1) only, in both robot counts
     assert "policy/Hold = 1.500 (cell 5 robots, t_if 1 ms, p_if 0.1)" in text
     assert "2 of 18 cells above 1.05" in text
+
+
+def test_a_ratio_below_one_is_explained_in_a_sentence(tmp_path):
+    from foreco.experiments.sweep_report import _below_one_lines
+
+    rows = [{"ratio_worst": 0.0076, "ratio_at_baseline_worst": 0.5},
+            {"ratio_worst": 3.0, "ratio_at_baseline_worst": math.nan}]
+    text = " ".join(_below_one_lines(rows, ["hold", "var", "var+auto"], "hold", "var"))
+    assert "lowest here x0.0076" in text and "further from the operator than hold" in text
+    assert "plain rule" in text and "var+auto" in text
+    assert _below_one_lines([{"ratio_worst": 1.2, "ratio_at_baseline_worst": 4.0}],
+                            ["hold", "var"], "hold", "var") == []
+    # the report on the hand-made means, where var beats hold in every worst cell: no sentence
+    folder = make_results(tmp_path / "res")
+    assert "A ratio below 1" not in write_report(folder).read_text()

@@ -93,7 +93,7 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    from foreco import __version__
+    from foreco._version import __version__
 
     rows = compare_grid(args.profile, replications=args.replications,
                         duration_s=args.duration_s, seed=args.seed)

@@ -555,7 +555,7 @@ def synthetic_operator(
     if grip_t.size:
         last = np.searchsorted(grip_t, np.arange(n) * dt, side="right") - 1
         gripper = np.where(last >= 0, grip_s[np.maximum(last, 0)], 0.0)
-    from foreco import __version__
+    from foreco._version import __version__
 
     metadata = {
         "generator": GENERATOR_VERSION,

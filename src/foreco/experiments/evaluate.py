@@ -35,6 +35,7 @@ from foreco.experiments.accuracy import (AccuracyConfig, AccuracyResult, build_m
                                          run_accuracy)
 from foreco.experiments.controlled import (ControlledConfig, run_controlled,
                                            summarise_controlled)
+from foreco.experiments.evaluate_report import mean_rmse_by  # re-exported here
 
 #: policy switch sets tried on top of the chosen forecasters
 SWITCH_SETS = ("auto", "fade", "limits", "fade+limits", "fade+limits+rejoin", "resync",
@@ -180,16 +181,6 @@ def wifi_rows(config: EvaluateConfig, test: Sequence[Any], variants: dict[str, A
                  f"t_if {row['t_if_s'] * 1e3:g} ms")
         rows.append({**row, "level": level, "missed_share": 1.0 - row["on_time_fraction"]})
     return rows, list(result.notes)
-
-
-def mean_rmse_by(rows: list[dict[str, Any]], key: str,
-                 column: str = "rmse_mm") -> dict[tuple[str, str], float]:
-    """Mean of ``column`` (default the command RMSE; e.g. ``"arm_rmse_mm"``) per
-    ``(row[key], policy)``, NaN where the rows lack it."""
-    out: dict[tuple[str, str], list[float]] = {}
-    for r in rows:
-        out.setdefault((str(r[key]), r["policy"]), []).append(r.get(column, np.nan))
-    return {k: float(np.mean(v)) for k, v in out.items()}
 
 
 def score_variants(controlled_summary: list[dict[str, Any]], wifi: list[dict[str, Any]]

@@ -12,6 +12,16 @@ from foreco.experiments.accuracy import accuracy_table
 from foreco.experiments.report import atomic_write_text, markdown_table
 
 
+def mean_rmse_by(rows: list[dict[str, Any]], key: str,
+                 column: str = "rmse_mm") -> dict[tuple[str, str], float]:
+    """Mean of ``column`` (default the command RMSE; e.g. ``"arm_rmse_mm"``) per
+    ``(row[key], policy)``, NaN where the rows lack it."""
+    out: dict[tuple[str, str], list[float]] = {}
+    for r in rows:
+        out.setdefault((str(r[key]), r["policy"]), []).append(r.get(column, np.nan))
+    return {k: float(np.mean(v)) for k, v in out.items()}
+
+
 def _policy_json(variant: Any) -> dict[str, Any]:
     """The ``--policy`` table of ``foreco agent`` for a variant's switches."""
     from dataclasses import asdict
@@ -40,8 +50,6 @@ def _scenario_tables(evaluation: Any) -> tuple[list[dict[str, Any]], list[dict[s
                          "arm max dev mm": r.get("arm_max_dev_mm_max", np.nan),
                          "arm peak accel": r.get("arm_peak_accel", np.nan),
                          "cmd peak accel": r.get("command_peak_accel", np.nan)})
-    from foreco.experiments.evaluate import mean_rmse_by
-
     means = mean_rmse_by(evaluation.wifi, "level")
     arm = {column: mean_rmse_by(evaluation.wifi, "level", column)
            for column in ("arm_rmse_mm", "arm_max_dev_mm", "arm_peak_accel",

@@ -44,7 +44,7 @@ def write_chunk(output_dir: str | Path, spec: Any, cell_index: int,
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from foreco.experiments.sweep import spec_json
+    from foreco.experiments.sweep_spec import spec_json
     from foreco.fileio import atomic_open
 
     schema = _schema(spec_json(spec))
@@ -57,7 +57,7 @@ def write_chunk(output_dir: str | Path, spec: Any, cell_index: int,
 
 def prepare_output(spec: Any, output_dir: str | Path) -> Path:
     """Create ``output_dir`` with ``spec.json``, or check the one there is the same spec."""
-    from foreco.experiments.sweep import spec_hash, spec_json
+    from foreco.experiments.sweep_spec import spec_hash, spec_json
     from foreco.fileio import atomic_write_text
 
     out = Path(output_dir)
@@ -110,7 +110,7 @@ def load_results(output_dir: str | Path):
 def load_spec(output_dir: str | Path) -> Any:
     """The spec a results folder was made with."""
     from foreco.config import config_from_mapping
-    from foreco.experiments.sweep import SweepSpec
+    from foreco.experiments.sweep_spec import SweepSpec
 
     path = Path(output_dir) / "spec.json"
     if not path.is_file():

@@ -24,9 +24,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from foreco.data.trajectory import Trajectory, as_trajectory_array
+from foreco.trajectory import Trajectory, as_trajectory_array
 from foreco.errors import ConfigError, DataError, NotFittedError
 from foreco.fileio import atomic_open
+from foreco.forecast.linear_form import companion_radius, declared_linear_form
 
 _REGISTRY: dict[str, type["Forecaster"]] = {}
 _FORMAT = "foreco-forecaster-v1"
@@ -450,7 +451,7 @@ class Forecaster:
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write parameters and learned arrays to an ``.npz`` file atomically (no pickle)."""
         check_is_fitted(self)
-        from foreco import __version__
+        from foreco._version import __version__
 
         target = Path(path)
         header = {
@@ -536,7 +537,7 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
             raise DataError(f"model file {str(source)!r}: '{key}' holds non-finite values")
         setattr(model, key, state[key])
     model._after_load()
-    model.recovery_policy_ = _stored_policy(header, model, str(source))
+    model.recovery_policy_ = _stored_policy(header, str(source))
     _check_stable(model, str(source))
     return model
 
@@ -548,11 +549,12 @@ MAX_COMPANION_RADIUS = 1.02
 
 
 def _check_stable(model: Forecaster, source: str) -> None:
-    """Refuse a linear model whose fed-back forecast chain explodes."""
-    from foreco.recovery.compiled import linear_form
-    from foreco.recovery.stability import companion_radius
+    """Refuse a linear model whose fed-back forecast chain explodes.
 
-    form = None if model.online else linear_form(model)
+    Uses the form the model declares (``_linear_form``, VAR's included); the stock models that
+    declare none (Hold, MovingAverage) cannot explode.
+    """
+    form = None if model.online else declared_linear_form(model)
     if form is None:
         return
     radius = companion_radius(form[0], model.history_length)
@@ -561,18 +563,20 @@ def _check_stable(model: Forecaster, source: str) -> None:
                         f"spectral radius {radius:.6g} > {MAX_COMPANION_RADIUS}); refit it")
 
 
-def _stored_policy(header: dict[str, Any], model: Forecaster, source: str) -> dict | None:
-    """The calibrated policy of a model file's header, checked (None when absent)."""
+def _stored_policy(header: dict[str, Any], source: str) -> dict | None:
+    """The calibrated policy of a model file's header (None when absent).
+
+    Here it is data that travels with the model: a table, or a DataError naming the file. The
+    recovery layer builds the policy from it where it runs it
+    (:func:`foreco.recovery.policy_from_mapping` and ``check_joints`` in
+    :func:`foreco.runtime.agent_config.prepare_agent`), which checks the switches and the limits.
+    """
     stored = header.get("recovery_policy")
     if stored is None:
         return None
-    from foreco.errors import ForecoError
-    from foreco.recovery.policy import policy_from_mapping
-
-    try:
-        policy_from_mapping(stored).check_joints(model.n_features_)
-    except ForecoError as exc:
-        raise DataError(f"model file {source!r}: 'recovery_policy' is invalid: {exc}") from None
+    if not isinstance(stored, dict) or not all(isinstance(k, str) for k in stored):
+        raise DataError(f"model file {source!r}: 'recovery_policy' is invalid: it must be a "
+                        f"table of switches or null, got {stored!r}")
     return stored
 
 

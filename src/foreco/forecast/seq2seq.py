@@ -312,7 +312,7 @@ class Seq2Seq(Forecaster):
                     total += float(loss_fn(net(xs[chunk]), ts[chunk])) * len(xs[chunk])
             return total / len(xs)
 
-        from foreco.experiments.progress import progress_bar
+        from foreco.progress import progress_bar
 
         history: dict[str, list[float]] = {"train_loss": [], "val_loss": []}
         best_loss, best_epoch, stale = math.inf, 0, 0

@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 from scipy import linalg
 
-from foreco.data.trajectory import as_trajectory_array
+from foreco.trajectory import as_trajectory_array
 from foreco.errors import ConfigError, DataError
 from foreco.forecast.base import Forecaster, check_lags
 
@@ -249,6 +249,13 @@ class VAR(Forecaster):
 
     def _predict_next(self, window: np.ndarray) -> np.ndarray:
         return self.intercept_ + self._weights @ window.ravel()
+
+    def _linear_form(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Stacked weights (d, R*d) and the intercept; None for a subclass that changes
+        :meth:`_predict_next` (its forecast need not be linear)."""
+        if type(self)._predict_next is not VAR._predict_next:
+            return None
+        return stacked_weights(self.coef_), np.asarray(self.intercept_)
 
     def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
         return self.intercept_ + windows.reshape(len(windows), -1) @ self._weights.T

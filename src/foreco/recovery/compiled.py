@@ -17,8 +17,10 @@ agreement to 1e-12 needs one order, not just one formula.) The forecast equals t
 own ``_predict_next`` up to that rounding.
 
 A forecaster declares its linear form with an optional method ``_linear_form() -> (weights,
-intercept) | None``; the three stock forecasters are recognised here without one (by their
-``_predict_next``, so a subclass that changes the forecast is not mistaken for its parent).
+intercept) | None`` (read and checked by :func:`foreco.forecast.linear_form.declared_linear_form`,
+which ``load_forecaster`` uses too); Hold and MovingAverage are recognised here without one (by
+their ``_predict_next``, so a subclass that changes the forecast is not mistaken for its parent;
+VAR's hook makes the same check).
 """
 
 from __future__ import annotations
@@ -30,8 +32,8 @@ import numpy as np
 
 from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster
+from foreco.forecast.linear_form import checked_linear_form, declared_linear_form
 from foreco.forecast.simple import Hold, MovingAverage
-from foreco.forecast.var import VAR, stacked_weights
 
 ENGINES = ("auto", "numba", "python")
 
@@ -51,34 +53,21 @@ def linear_form(forecaster: Forecaster) -> tuple[np.ndarray, np.ndarray] | None:
         ``forecaster._predict_next(window) == intercept + weights @ window.ravel()`` up to
         rounding for every (R, d) ``window``; None when the forecast is not linear (or unknown).
     """
-    hook = getattr(forecaster, "_linear_form", None)
-    form = hook() if callable(hook) else None
-    if form is None:
-        form = _stock_linear_form(forecaster)
-    if form is None:
-        return None
-    d, lags = forecaster.n_features_, forecaster.history_length
-    weights = np.ascontiguousarray(form[0], dtype=np.float64)
-    intercept = np.ascontiguousarray(form[1], dtype=np.float64)
-    name = type(forecaster).__name__
-    if weights.shape != (d, lags * d) or intercept.shape != (d,):
-        raise ConfigError(f"{name}._linear_form() must return weights of shape {(d, lags * d)} "
-                          f"and an intercept of shape {(d,)}, got {weights.shape} and "
-                          f"{intercept.shape}")
-    if not (np.all(np.isfinite(weights)) and np.all(np.isfinite(intercept))):
-        raise ConfigError(f"{name}._linear_form() returned non-finite weights or intercept")
-    return weights, intercept
+    form = declared_linear_form(forecaster)
+    if form is not None:
+        return form
+    stock = _stock_linear_form(forecaster)
+    return None if stock is None else checked_linear_form(forecaster, stock)
 
 
 def _stock_linear_form(forecaster: Forecaster) -> tuple[np.ndarray, np.ndarray] | None:
+    """Hold's and MovingAverage's form (they declare no hook); VAR declares its own."""
     predict = type(forecaster)._predict_next
     d, lags = forecaster.n_features_, forecaster.history_length
     if predict is Hold._predict_next:
         return np.eye(d), np.zeros(d)
     if predict is MovingAverage._predict_next:
         return np.tile(np.eye(d) / lags, (1, lags)), np.zeros(d)
-    if predict is VAR._predict_next:
-        return stacked_weights(forecaster.coef_), np.asarray(forecaster.intercept_)
     return None
 
 

@@ -28,27 +28,19 @@ from __future__ import annotations
 
 import numpy as np
 
+# companion_radius moved to the forecast layer (load_forecaster refuses exploding model files);
+# re-exported here
+from foreco.forecast.linear_form import companion_radius
+from foreco.forecast.linear_form import lag_radius as _radius
+from foreco.forecast.linear_form import weight_blocks as _blocks
+
 __all__ = ["anchored_form", "companion_radius", "damped_form", "stabilised_form",
            "velocity_blocks", "velocity_radius"]
-
-
-def _blocks(weights: np.ndarray, lags: int) -> np.ndarray:
-    d = weights.shape[0]
-    return np.asarray(weights, dtype=np.float64).reshape(d, lags, d).transpose(1, 0, 2)
 
 
 def _weights(blocks: np.ndarray) -> np.ndarray:
     lags, d, _ = blocks.shape
     return np.ascontiguousarray(blocks.transpose(1, 0, 2).reshape(d, lags * d))
-
-
-def companion_radius(weights: np.ndarray, lags: int) -> float:
-    """Spectral radius of the position companion matrix of ``weights`` (d, R*d).
-
-    Above 1 the fed-back chain grows geometrically from a window excited on that mode.
-    """
-    blocks = _blocks(weights, lags)            # blocks[m] multiplies window[m], oldest first
-    return _radius([blocks[lags - 1 - k] for k in range(lags)])   # lag 1 = newest
 
 
 def anchored_form(weights: np.ndarray, intercept: np.ndarray,
@@ -100,16 +92,3 @@ def stabilised_form(weights: np.ndarray, intercept: np.ndarray, lags: int,
     anchored, zero = anchored_form(weights, intercept, lags)
     return damped_form(anchored, lags, max_radius), zero
 
-
-def _radius(lag_blocks: list[np.ndarray]) -> float:
-    """Spectral radius of the companion matrix of ``y_t = sum_l C_l y_{t-l}`` (C_1 first)."""
-    p = len(lag_blocks)
-    if p == 0:
-        return 0.0
-    d = lag_blocks[0].shape[0]
-    companion = np.zeros((p * d, p * d))
-    companion[:d] = np.hstack(lag_blocks)
-    companion[d:, :-d] = np.eye((p - 1) * d)
-    if not np.all(np.isfinite(companion)):
-        return float("inf")
-    return float(np.max(np.abs(np.linalg.eigvals(companion))))

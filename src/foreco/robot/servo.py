@@ -100,7 +100,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from foreco.errors import ConfigError, DataError
-from foreco.robot.servo_analysis import HoldStepResponse, hold_step_response, settling_time
+from foreco.robot.servo_analysis import settling_time
 from foreco.robot.servo_kernels import (_bounds, _number, _show, command_rate, resolve_engine,
                                         servo_kernel)
 
@@ -543,3 +543,41 @@ class ServoModel:
         return (out_q, out_v, out_i) if record_integral else (out_q, out_v)
 
 
+# ---------------------------------------------------------------------------------------------
+# settling after a hold (next to ServoModel, which it runs; settling_time: servo_analysis)
+# ---------------------------------------------------------------------------------------------
+class HoldStepResponse(NamedTuple):
+    """Result of :func:`hold_step_response` (joint 0 of the servo)."""
+
+    settling_time_s: float   #: 2 % (``band``) settling time after the step
+    overshoot_rad: float     #: largest excursion beyond the target, >= 0
+    positions: np.ndarray    #: (T,) positions of joint 0 after the step, one per period
+
+
+def hold_step_response(config: ServoConfig | None = None, step_rad: float = 0.5,
+                       hold_s: float = 1.0, after_s: float = 4.0,
+                       band: float = 0.02) -> HoldStepResponse:
+    """Settling of a step that follows a held command (the paper's channel-recovery case).
+
+    The servo rests at its initial pose, the command is held there for ``hold_s`` and then
+    jumps by ``step_rad`` on every joint, held for ``after_s``.
+
+    Returns
+    -------
+    HoldStepResponse
+        Measured on joint 0; the step starts at the first sample of ``positions``.
+    """
+    servo = ServoModel(config)
+    period = servo.period_s
+    n_hold = round(_number(hold_s, "hold_s", positive=False) / period)
+    n_after = max(1, round(_number(after_s, "after_s") / period))
+    start = servo.state.positions
+    target = start + float(step_rad)
+    commands = np.vstack([np.repeat(start[None], n_hold, axis=0),
+                          np.repeat(target[None], n_after, axis=0)])
+    q, _ = servo.run(commands)
+    after = q[n_hold:, 0]
+    sign = 1.0 if step_rad >= 0 else -1.0
+    overshoot = max(0.0, float(np.max(sign * (after - target[0]))))
+    ts = settling_time(after, target[0], period, band=band, initial=start[0])
+    return HoldStepResponse(ts, overshoot, after)

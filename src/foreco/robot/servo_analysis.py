@@ -1,20 +1,20 @@
-"""Step-response analysis of the servo model: :func:`settling_time` and
-:func:`hold_step_response` (re-exported by :mod:`foreco.robot.servo`)."""
+"""Step-response analysis: :func:`settling_time` (re-exported by :mod:`foreco.robot.servo`).
+
+It measures any sampled response and needs no servo model;
+:func:`~foreco.robot.servo.hold_step_response`, which runs a ServoModel, lives next to the model
+and uses this module (one import, servo -> servo_analysis)."""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from foreco.errors import DataError
 from foreco.robot.servo_kernels import _number
 
-if TYPE_CHECKING:
-    from foreco.robot.servo import ServoConfig
-
-__all__ = ["HoldStepResponse", "hold_step_response", "settling_time"]
+__all__ = ["settling_time"]
 
 
 def settling_time(positions: Any, target: Any, period_s: float, band: float = 0.02,
@@ -65,42 +65,3 @@ def settling_time(positions: Any, target: Any, period_s: float, band: float = 0.
     if last == x.shape[0] - 1:
         return math.inf
     return (last + 2) * dt
-
-
-class HoldStepResponse(NamedTuple):
-    """Result of :func:`hold_step_response` (joint 0 of the servo)."""
-
-    settling_time_s: float   #: 2 % (``band``) settling time after the step
-    overshoot_rad: float     #: largest excursion beyond the target, >= 0
-    positions: np.ndarray    #: (T,) positions of joint 0 after the step, one per period
-
-
-def hold_step_response(config: ServoConfig | None = None, step_rad: float = 0.5,
-                       hold_s: float = 1.0, after_s: float = 4.0,
-                       band: float = 0.02) -> HoldStepResponse:
-    """Settling of a step that follows a held command (the paper's channel-recovery case).
-
-    The servo rests at its initial pose, the command is held there for ``hold_s`` and then
-    jumps by ``step_rad`` on every joint, held for ``after_s``.
-
-    Returns
-    -------
-    HoldStepResponse
-        Measured on joint 0; the step starts at the first sample of ``positions``.
-    """
-    from foreco.robot.servo import ServoModel
-
-    servo = ServoModel(config)
-    period = servo.period_s
-    n_hold = round(_number(hold_s, "hold_s", positive=False) / period)
-    n_after = max(1, round(_number(after_s, "after_s") / period))
-    start = servo.state.positions
-    target = start + float(step_rad)
-    commands = np.vstack([np.repeat(start[None], n_hold, axis=0),
-                          np.repeat(target[None], n_after, axis=0)])
-    q, _ = servo.run(commands)
-    after = q[n_hold:, 0]
-    sign = 1.0 if step_rad >= 0 else -1.0
-    overshoot = max(0.0, float(np.max(sign * (after - target[0]))))
-    ts = settling_time(after, target[0], period, band=band, initial=start[0])
-    return HoldStepResponse(ts, overshoot, after)

@@ -222,7 +222,7 @@ def write_live_report(config, commands, servo, runs, out_dir: Path, log=print,
     Robot; default: ``config.robot`` loaded) gives the figure's kinematics."""
     import dataclasses
 
-    from foreco import __version__
+    from foreco._version import __version__
     from foreco.fileio import atomic_write_text
     from foreco.runtime.telemetry import write_json_atomic
 

@@ -52,8 +52,8 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns
 from foreco.runtime.protocol import Command, encode, peek
-from foreco.runtime.transport import (Outbox, QueueInbox, Transport, TransportConfig, linger,
-                                      wait_until)
+from foreco.runtime.transport_base import (Outbox, QueueInbox, Transport, TransportConfig,
+                                           linger, wait_until)
 
 __all__ = ["ROS_PYTHON_PATHS", "Ros1Transport", "StampSequencer", "import_rospy"]
 

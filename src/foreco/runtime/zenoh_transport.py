@@ -33,8 +33,8 @@ import time
 from foreco.errors import ConfigError
 from foreco.runtime.clock import monotonic_ns
 from foreco.runtime.protocol import MAX_DATAGRAM_SIZE
-from foreco.runtime.transport import (Outbox, QueueInbox, Transport, TransportConfig, linger,
-                                      wait_until)
+from foreco.runtime.transport_base import (Outbox, QueueInbox, Transport, TransportConfig,
+                                           linger, wait_until)
 
 __all__ = ["ZenohTransport", "zenoh_config"]
 

@@ -1,10 +1,14 @@
-"""Progress bars for long work (tqdm on stderr; silent when disabled)."""
+"""Progress bars for long work (tqdm on stderr; silent when disabled).
+
+At the bottom layer: the forecasters (a neural model's epochs) and the experiments both use it."""
 
 from __future__ import annotations
 
 from typing import Iterable, TypeVar
 
 T = TypeVar("T")
+
+__all__ = ["progress_bar"]
 
 
 def progress_bar(items: Iterable[T], description: str, enabled: bool = True,
