@@ -280,12 +280,21 @@ def _channel(args: argparse.Namespace) -> int:
         t_if_s=args.t_if_ms / 1e3, load=args.load, period_s=args.period_ms / 1e3,
         queue_size=args.queue_size, transport_delay_s=args.transport_ms / 1e3,
         deadline_s=None if args.deadline_ms is None else args.deadline_ms / 1e3,
-        shared_queue=args.shared_queue, n_commands=args.n_commands, seed=args.seed)
+        shared_queue=args.shared_queue, n_commands=args.n_commands, seed=args.seed,
+        allow_overload=args.allow_overload)
     if args.output_dir:
         from foreco.fileio import check_output_folder
 
         check_output_folder(args.output_dir, "--output-dir")
-    run_channel_report(scenario, args.output_dir, figure=not args.no_figure)
+    from foreco.errors import ConfigError
+
+    try:
+        run_channel_report(scenario, args.output_dir, figure=not args.no_figure)
+    except ConfigError as exc:   # the model names its keyword (CapacityError); here it is a flag
+        if "allow_overload=True" not in str(exc):
+            raise
+        raise type(exc)(str(exc).replace("pass allow_overload=True", "pass --allow-overload")
+                        .replace("allow_overload=True", "--allow-overload")) from None
     return 0
 
 
@@ -546,7 +555,7 @@ def _agent(args: argparse.Namespace) -> int:
 
 def _robot(args: argparse.Namespace) -> int:
     from foreco.runtime.protocol import load_key
-    from foreco.runtime.robot import RobotEmulator, save_joint_states
+    from foreco.runtime.robot import RobotEmulator
 
     from foreco.fileio import check_output_file
 
@@ -555,12 +564,13 @@ def _robot(args: argparse.Namespace) -> int:
     key = load_key(args.key_file) if args.key_file else None
     transport = _transport_config(args)
     listen = _address(args.listen, transport.kind, "executed", "127.0.0.1:0")
-    robot = RobotEmulator(listen, key=key, idle_timeout_s=args.idle_timeout, transport=transport)
+    # the joint states are written as they are recorded (at most the last second lost to a
+    # crash or SIGKILL) and completed atomically however the run ends
+    robot = RobotEmulator(listen, key=key, idle_timeout_s=args.idle_timeout, transport=transport,
+                          output=args.output or None)
     _on_signals(robot.stop)
     print(f"robot: {transport.kind}, listening on {robot.endpoint}", flush=True)
     record = robot.run(duration_s=args.duration)
-    if args.output:
-        save_joint_states(record, args.output)
     print(f"robot: {len(record['t_s'])} periods recorded, {record['received']} commands")
     return 0
 
@@ -652,7 +662,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("data", help="recording: a file (.csv, Niryo log, .npz, .parquet) or a "
                                  "LeRobot v3.0 dataset folder")
     ev.add_argument("--period-ms", type=float, help="resample every segment to this period "
-                                                    "(default: the data's own)")
+                                                    "(default: the data's own; a .npy, which "
+                                                    "has none, is read at it)")
     ev.add_argument("--pauses", choices=("split", "hold"),
                     help="pauses split the recording (split, default) or are filled with "
                          "the held pose (hold)")
@@ -678,7 +689,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "synthetic:PROFILE[:N[:SEED]]")
     check.add_argument("--max-lags", type=int, default=20, help="largest R for AIC/BIC (20)")
     check.add_argument("--period-ms", type=float, help="resample every segment to this period "
-                                                       "first (default: the data's own)")
+                                                       "first (default: the data's own; a .npy, "
+                                                       "which has none, is read at it)")
     check.add_argument("--pauses", default="split", choices=("split", "hold"),
                        help="pauses split the recording into segments (default) or are "
                             "filled with the held pose")
@@ -743,7 +755,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "commands (split by segment; one segment: inside it; 1.0 = all)")
     train.add_argument("--period-ms", type=float,
                        help="resample every segment to this period first (default: the data's "
-                            "own; the model file records the period it was trained at)")
+                            "own; a .npy, which has none, is read at it; the model file "
+                            "records the period it was trained at)")
     train.add_argument("--pauses", default="split", choices=("split", "hold"),
                        help="pauses split the recording into segments (default) or are "
                             "filled with the held pose")
@@ -769,6 +782,9 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--transport-ms", type=float, default=0.0, help="transport delay D [ms]")
     channel.add_argument("--deadline-ms", type=float, help="deadline (default: one period)")
     channel.add_argument("--shared-queue", action="store_true", help="all robots share the AP queue")
+    channel.add_argument("--allow-overload", action="store_true",
+                         help="offered load above capacity: the saturated solution instead of "
+                              "an error")
     channel.add_argument("--n-commands", type=int, default=50_000, help="commands to sample")
     channel.add_argument("--seed", type=int, default=0, help="seed of the delay draw")
     channel.add_argument("-o", "--output-dir", help="folder for channel.json / channel.png")
@@ -888,7 +904,9 @@ def build_parser() -> argparse.ArgumentParser:
     rbt.add_argument("--key-file", help="key the agent tags its datagrams with")
     rbt.add_argument("--idle-timeout", type=float, default=2.0)
     rbt.add_argument("--duration", type=float)
-    rbt.add_argument("-o", "--output", help="joint states file (.npz or .csv)")
+    rbt.add_argument("-o", "--output", help="joint states file (.npz or .csv), written as they "
+                                            "are recorded (a crash loses at most the last "
+                                            "second) and completed atomically at the end")
     _add_transport_args(rbt)
     rbt.set_defaults(func=_robot)
 

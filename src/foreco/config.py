@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 import typing
 from pathlib import Path
@@ -47,13 +48,14 @@ def _numeric_kinds(hint: Any) -> set[type]:
 
 
 def _check_scalar(hint: Any, value: Any, where: str) -> None:
-    """Booleans are not numbers; NaN is no setting; an int field takes no infinity."""
+    """Booleans are not numbers; NaN and infinity are no setting (no file setting means
+    "forever": a duration or a deadline of inf would only fail later, after work)."""
     kinds = _numeric_kinds(hint)
     if not kinds or bool in (typing.get_args(hint) or (hint,)):
         return
     if isinstance(value, bool):
         raise ConfigError(f"{where} must be a number, got {value!r}")
-    if isinstance(value, float) and (value != value or (kinds == {int} and abs(value) == float("inf"))):
+    if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{where} must be a finite number, got {value!r}")
 
 
@@ -89,7 +91,7 @@ def load_toml_config(cls: type[C], path: str | Path, section: str | None = None,
     such as ``--quick``'s) the file's values are applied on top of it (:func:`config_with`)."""
     source = Path(path)
     try:
-        data = tomllib.loads(source.read_text())
+        data = tomllib.loads(source.read_text(encoding="utf-8-sig"))   # a BOM is skipped
     except FileNotFoundError:
         raise ConfigError(f"config file {str(source)!r} does not exist") from None
     except IsADirectoryError:

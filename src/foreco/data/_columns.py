@@ -73,23 +73,38 @@ class _Columns:
         return values
 
 
+#: how CSV files are read: UTF-8, a byte order mark (Excel's "CSV UTF-8") skipped
+CSV_ENCODING = "utf-8-sig"
+
+
 def _csv_columns(path: Path) -> _Columns:
-    with open(path, newline="") as handle:
+    header: list[str] | None = None
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    with open(path, newline="", encoding=CSV_ENCODING) as handle:
         reader = csv.reader(handle)
-        header: list[str] | None = None
-        rows: list[list[str]] = []
-        lines: list[int] = []
-        for fields in reader:
-            if not fields or all(not f.strip() for f in fields):
-                continue
-            if header is None:
-                header = [f.strip() for f in fields]
-                continue
-            if len(fields) != len(header):
-                raise DataError(f"{path}: row {len(rows) + 1} (line {reader.line_num}) has "
-                                f"{len(fields)} fields, the header has {len(header)}")
-            rows.append(fields)
-            lines.append(reader.line_num)
+        try:
+            for fields in reader:
+                if not fields or all(not f.strip() for f in fields):
+                    continue
+                if "\x00" in "".join(fields):
+                    raise DataError(f"{path}: line {reader.line_num} holds NUL bytes: a binary "
+                                    "file, not a CSV text file")
+                if header is None:
+                    header = [f.strip() for f in fields]
+                    continue
+                if len(fields) != len(header):
+                    raise DataError(f"{path}: row {len(rows) + 1} (line {reader.line_num}) has "
+                                    f"{len(fields)} fields, the header has {len(header)}")
+                rows.append(fields)
+                lines.append(reader.line_num)
+        except UnicodeDecodeError as exc:
+            after = f" after line {reader.line_num}" if reader.line_num else ""
+            raise DataError(f"{path}: not UTF-8 text{after} (byte "
+                            f"{exc.object[exc.start:exc.start + 1]!r} cannot be decoded): a "
+                            "binary file or another encoding; save it as UTF-8 CSV") from None
+        except csv.Error as exc:
+            raise DataError(f"{path}: line {reader.line_num} is not valid CSV ({exc})") from None
     if header is None:
         raise DataError(f"{path}: the file is empty (no header, no data rows)")
     if not rows:
@@ -170,8 +185,15 @@ def _gripper(columns: _Columns, name: str, as_written: bool = False
     cells = columns.cells(name)
     if not isinstance(cells, np.ndarray):
         words = [str(c).lower() for c in cells]
-        if all(w in _GRIPPER_WORDS for w in words):
+        known = [w in _GRIPPER_WORDS for w in words]
+        if all(known):
             return np.array([_GRIPPER_WORDS[w] for w in words]), None
+        if 2 * sum(known) > len(known):   # a column of words: blame the first cell that is not
+            row = known.index(False)
+            first = known.index(True)
+            raise DataError(f"{columns.where(row, name)}: {cells[row]!r} is not a gripper state "
+                            f"(the column holds words, {cells[first]!r} at row {first + 1}: "
+                            f"expected one of {sorted(_GRIPPER_WORDS)})")
     values = columns.numbers(name)
     states = np.unique(values)
     if np.all(np.isin(states, (0.0, 1.0))):

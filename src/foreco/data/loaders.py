@@ -32,7 +32,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from foreco.data._columns import (_TIME_UNITS, _Columns, _check_gap_args, _check_joint_args,
+from foreco.data._columns import (CSV_ENCODING, _TIME_UNITS, _Columns, _check_gap_args, _check_joint_args,
                                   _csv_columns, _gripper, _infer_period, _joint_matrix,
                                   _parquet_columns, _times_s)
 from foreco.data._show import positive_number, show
@@ -391,6 +391,41 @@ def _npz_segments(path: Path, arrays: Mapping[str, Any], q: np.ndarray,
     return segments
 
 
+_NUMPY_MAGIC = {".npy": b"\x93NUMPY", ".npz": b"PK"}
+
+
+def _numpy_load(path: Path) -> Any:
+    """The array of a ``.npy`` or the arrays of a ``.npz`` (a dict), never unpickling: a file
+    that is not one, is damaged or holds Python objects is a DataError naming it."""
+    import zipfile
+
+    kind = path.suffix
+    try:
+        with open(path, "rb") as handle:
+            magic = handle.read(len(_NUMPY_MAGIC[kind]))
+    except IsADirectoryError:
+        raise DataError(f"{path}: a folder, not a {kind} file") from None
+    if magic != _NUMPY_MAGIC[kind]:
+        what = "NumPy .npy file (no NUMPY header)" if kind == ".npy" else \
+            "NumPy .npz archive (not a zip file)"
+        raise DataError(f"{path}: not a {what}" + (": the file is empty" if not magic else ""))
+    try:
+        if kind == ".npy":
+            return np.load(path, allow_pickle=False)
+        with np.load(path, allow_pickle=False) as archive:
+            return {key: archive[key] for key in archive.files}
+    except ValueError as exc:
+        if "allow_pickle" not in str(exc) and "pickled" not in str(exc):
+            raise DataError(f"{path}: not a readable NumPy {kind} file ({exc})") from None
+        raise DataError(f"{path}: holds Python objects (pickled), not numeric arrays; foreco "
+                        f"reads only plain arrays and never unpickles a file (write q, "
+                        f"period_s, ... as numbers, e.g. with foreco.data.save_trajectory)"
+                        ) from None
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise DataError(f"{path}: a damaged NumPy {kind} file ({type(exc).__name__}: {exc})"
+                        ) from None
+
+
 def load_array(path: str | os.PathLike, period_s: float | None = None,
                n_joints: int | None = None) -> Trajectory | list[Trajectory]:
     """Load a ``.npy`` array of shape (T, d) or an ``.npz`` archive.
@@ -415,11 +450,12 @@ def load_array(path: str | os.PathLike, period_s: float | None = None,
     path = Path(path)
     if path.suffix == ".npy":
         if period_s is None:
-            raise ConfigError(f"{path}: a .npy file holds no period; pass 'period_s'")
-        arrays: Mapping[str, Any] = {"q": np.load(path, allow_pickle=False)}
+            raise ConfigError(f"{path}: a .npy file holds the joint values only, no time "
+                              f"stamps or period: give its period (--period-ms on the command "
+                              f"line, period_s in Python)")
+        arrays: Mapping[str, Any] = {"q": _numpy_load(path)}
     elif path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as archive:
-            arrays = {key: archive[key] for key in archive.files}
+        arrays = _numpy_load(path)
         if "q" not in arrays:
             raise DataError(f"{path}: missing key 'q' (keys: {sorted(arrays)})")
     else:
@@ -438,7 +474,8 @@ def load_array(path: str | os.PathLike, period_s: float | None = None,
         raise DataError(f"{path}: row {row + 1}, column {col + 1} of 'q' is {show(q[row, col])} (not finite)")
     if period_s is None:
         if "period_s" not in arrays:
-            raise DataError(f"{path}: missing key 'period_s'; pass 'period_s'")
+            raise DataError(f"{path}: missing key 'period_s': give its period (--period-ms "
+                            f"on the command line, period_s in Python)")
         period_s = float(arrays["period_s"])
     gripper = arrays.get("gripper")
     if gripper is not None and np.asarray(gripper).shape != (q.shape[0],):
@@ -462,7 +499,7 @@ _CSV_ONLY_ARGS = frozenset({"time_column", "joint_columns", "time_unit", "split_
 def _is_niryo_log(path: Path) -> bool:
     """Whether the first non-blank row of a CSV is a Niryo lab log header."""
     try:
-        with open(path, newline="") as handle:
+        with open(path, newline="", encoding=CSV_ENCODING) as handle:
             header = next((row for row in csv.reader(handle) if any(f.strip() for f in row)), [])
     except (OSError, UnicodeDecodeError, csv.Error):
         return False                           # let load_csv report what is wrong

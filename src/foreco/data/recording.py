@@ -86,7 +86,8 @@ def _fill_pauses(segments: list[Trajectory]) -> list[Trajectory]:
 
 
 def load_recording(path: str | os.PathLike, *, period_s: float | None = None,
-                   pauses: str = "split", **loader_kwargs: Any) -> list[Trajectory]:
+                   pauses: str = "split", array_period_s: float | None = None,
+                   **loader_kwargs: Any) -> list[Trajectory]:
     """Load any supported file or folder as a list of segments.
 
     Parameters
@@ -96,10 +97,15 @@ def load_recording(path: str | os.PathLike, *, period_s: float | None = None,
         folder (see :func:`~foreco.data.load_lerobot`).
     period_s : float, optional
         Resample every segment to this period (explicit; the default keeps the data's own).
+        A ``.npy`` file, which holds no time stamps, is read at this period (nothing to
+        resample then).
     pauses : {"split", "hold"}
         Pauses longer than ``max_gap_periods`` periods split the recording (default) or are
         filled with the held pose, giving one segment. A LeRobot folder's episodes are
         separate recordings, not pauses: ``"hold"`` is refused there.
+    array_period_s : float, optional
+        The period of a ``.npy`` file (default ``period_s``), for a caller that resamples
+        later itself; ignored for files that carry their own time stamps or period.
     **loader_kwargs
         Passed to the loader (``max_gap_periods``, ``joint_columns``, ...).
 
@@ -128,6 +134,9 @@ def load_recording(path: str | os.PathLike, *, period_s: float | None = None,
         if path.suffix.lower() in (".csv", ".parquet", ".pq") and "split_gaps" not in kwargs \
                 and not _niryo(path, kwargs):
             kwargs["split_gaps"] = True
+        given = period_s if array_period_s is None else array_period_s
+        if path.suffix == ".npy" and given is not None and "period_s" not in kwargs:
+            kwargs["period_s"] = given          # no time stamps: the period is the caller's
         loaded = load_trajectory(path, **kwargs)
     segments = as_segments(loaded, str(path))
     if period_s is not None:

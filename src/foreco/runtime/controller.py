@@ -115,7 +115,7 @@ def _source_segments(source: str, period_s: float | None, pauses: str) -> list:
                                    seed=seed)]
     from foreco.data.recording import load_recording
 
-    return load_recording(source, pauses=pauses)
+    return load_recording(source, pauses=pauses, array_period_s=period_s)
 
 
 def load_replay(source: str, period_s: float | None = None, pauses: str = "split",

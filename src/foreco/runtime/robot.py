@@ -13,11 +13,19 @@ live runs measure the latency the agent adds.
 
 The commands arrive on any transport (:mod:`foreco.runtime.transport`): UDP datagrams, Zenoh
 samples, or ROS 1 ``trajectory_msgs/JointTrajectory`` messages on the Niryo One's command topic.
+
+With ``output`` the record is written while the robot runs (:class:`JointStateWriter`), so a
+crash, SIGKILL or power cut loses at most the last ``flush_s`` (1 s): a ``.csv`` gets the new rows
+appended and flushed every ``flush_s``, a ``.npz`` is rewritten atomically every ``flush_s`` (or
+less often, when a rewrite takes more than a tenth of that). However :meth:`RobotEmulator.run`
+ends (its end, :meth:`~RobotEmulator.stop` on SIGTERM/Ctrl-C, an exception), the complete record
+then replaces the file atomically.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +35,7 @@ from foreco.runtime.protocol import Decoder
 from foreco.runtime.transport import as_transport, bound_address
 from foreco.runtime.servo import ServoConfig, ServoModel
 
-__all__ = ["RobotEmulator", "save_joint_states"]
+__all__ = ["JointStateWriter", "RobotEmulator", "save_joint_states"]
 
 
 class RobotEmulator:
@@ -47,11 +55,20 @@ class RobotEmulator:
         Stop after this long without a command (once started).
     transport : Transport, TransportConfig or str, optional
         Default UDP; a Transport instance is used and left open.
+    output : path-like, optional
+        Joint-state file (``.npz`` or ``.csv``) written while :meth:`run` runs and completed
+        atomically when it returns (see :class:`JointStateWriter`).
+    flush_s : float
+        With ``output``: the most recording a crash may lose (s).
     """
 
     def __init__(self, listen="127.0.0.1:0", servo: ServoConfig | None = None,
                  key: bytes | None = None, initial=None, idle_timeout_s: float = 2.0,
-                 transport=None) -> None:
+                 transport=None, output=None, flush_s: float = 1.0) -> None:
+        self.output = None if output is None else Path(output)
+        self.flush_s = float(flush_s)
+        if self.output is not None and not self.flush_s > 0:
+            raise ValueError(f"'flush_s' must be > 0, got {flush_s!r}")
         self.servo = ServoModel(servo or ServoConfig())
         self.period_s = self.servo.period_s
         d = self.servo.n_joints
@@ -100,15 +117,24 @@ class RobotEmulator:
                 self._first_ns = now
 
     def run(self, duration_s: float | None = None) -> dict:
-        """Emulate until :meth:`stop`, ``duration_s`` or the idle timeout; returns the record."""
+        """Emulate until :meth:`stop`, ``duration_s`` or the idle timeout; returns the record.
+
+        With ``output`` the file is written as the robot goes and, however this returns
+        (an exception included), completed atomically with every period recorded."""
+        writer = None if self.output is None else \
+            JointStateWriter(self, self.output, self.flush_s).start()
         try:
             self._run(duration_s)
         finally:
-            if self.inbox is not None:
-                self.inbox.close()
-                if self._owns_transport:
-                    self.transport.close()
-                    self._owns_transport = False
+            try:
+                if writer is not None:
+                    writer.close()
+            finally:
+                if self.inbox is not None:
+                    self.inbox.close()
+                    if self._owns_transport:
+                        self.transport.close()
+                        self._owns_transport = False
         return self.record()
 
     def _run(self, duration_s: float | None) -> None:
@@ -159,15 +185,94 @@ class RobotEmulator:
         self.positions.append(state.positions)
         self.velocities.append(state.velocities)
 
-    def record(self) -> dict:
-        """``{"t_s", "seq", "q", "v"}`` arrays of the recorded periods, and ``arrivals``
-        (n, 2): sequence number and monotonic receive time of every command received."""
+    def record(self, start: int = 0) -> dict:
+        """``{"t_s", "seq", "q", "v"}`` arrays of the recorded periods (from period ``start``),
+        and ``arrivals`` (n, 2): sequence number and monotonic receive time of every command
+        received. Safe to call while :meth:`run` runs (a consistent snapshot)."""
+        with self._lock:
+            arrivals, received = list(self.arrivals), self.received
+        return {**self._periods(start),
+                "arrivals": np.array(arrivals, dtype=np.int64).reshape(-1, 2),
+                "received": received, "rejected": self.decoder.rejected}
+
+    def _periods(self, start: int = 0) -> dict:
+        """``t_s``, ``seq``, ``q`` and ``v`` of the periods from ``start`` recorded so far."""
         d = self.servo.n_joints
-        return {"t_s": np.array(self.times), "seq": np.array(self.seqs, dtype=np.int64),
-                "q": np.array(self.positions).reshape(-1, d),
-                "v": np.array(self.velocities).reshape(-1, d),
-                "arrivals": np.array(self.arrivals, dtype=np.int64).reshape(-1, 2),
-                "received": self.received, "rejected": self.decoder.rejected}
+        n = len(self.velocities)            # appended last in _step: every list has n rows
+        start = min(int(start), n)
+        return {"t_s": np.array(self.times[start:n], dtype=np.float64),
+                "seq": np.array(self.seqs[start:n], dtype=np.int64),
+                "q": np.array(self.positions[start:n], dtype=np.float64).reshape(-1, d),
+                "v": np.array(self.velocities[start:n], dtype=np.float64).reshape(-1, d)}
+
+
+class JointStateWriter:
+    """Writes a running :class:`RobotEmulator`'s record to ``path`` as it grows.
+
+    A background thread wakes every ``flush_s``: for a ``.csv`` it appends the periods
+    recorded since and flushes them to the operating system (whole lines, one write), for a
+    ``.npz`` it rewrites the file atomically with everything so far (waiting at least ten
+    times as long as the last rewrite took, so a long recording costs the robot's loop little).
+    The file exists from :meth:`start` on (the header, or an empty record). :meth:`close`
+    replaces it atomically with the complete record (:func:`save_joint_states`).
+    """
+
+    def __init__(self, robot: RobotEmulator, path, flush_s: float = 1.0) -> None:
+        self.robot, self.path, self.flush_s = robot, Path(path), float(flush_s)
+        self._csv = self.path.suffix == ".csv"
+        self._written = 0
+        self._handle = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="joint-state-writer",
+                                        daemon=True)
+
+    def start(self) -> "JointStateWriter":
+        if self._csv:
+            self._handle = open(self.path, "w", encoding="utf-8", newline="")
+            self._handle.write(_csv_head(self.robot.servo.n_joints) + "\n")
+            self._handle.flush()
+        else:
+            save_joint_states(self.robot.record(), self.path)
+        self._thread.start()
+        return self
+
+    def flush(self) -> None:
+        """Write what was recorded since the last flush (``.csv``) or everything (``.npz``)."""
+        if self._csv:
+            part = self.robot._periods(self._written)
+            if len(part["t_s"]):
+                self._handle.write("".join(line + "\n" for line in _csv_rows(part)))
+                self._handle.flush()
+                self._written += len(part["t_s"])
+        else:
+            save_joint_states(self.robot.record(), self.path)
+
+    def _loop(self) -> None:
+        wait = self.flush_s
+        while not self._done.wait(wait):
+            began = time.monotonic()
+            self.flush()
+            wait = max(self.flush_s, 10.0 * (time.monotonic() - began))
+
+    def close(self) -> Path:
+        """Stop the thread and write the complete record atomically."""
+        self._done.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
+        return save_joint_states(self.robot.record(), self.path)
+
+
+def _csv_head(d: int) -> str:
+    return ",".join(["t_s", "seq"] + [f"q{j}" for j in range(d)] + [f"v{j}" for j in range(d)])
+
+
+def _csv_rows(record: dict) -> list[str]:
+    return [",".join([f"{t:.6f}", str(s)] + [repr(x) for x in q] + [repr(x) for x in v])
+            for t, s, q, v in zip(record["t_s"].tolist(), record["seq"].tolist(),
+                                  record["q"].tolist(), record["v"].tolist())]
 
 
 def save_joint_states(record: dict, path) -> Path:
@@ -178,12 +283,9 @@ def save_joint_states(record: dict, path) -> Path:
 
     path = Path(path)
     if path.suffix == ".csv":
-        d = record["q"].shape[1]
-        head = ",".join(["t_s", "seq"] + [f"q{j}" for j in range(d)] + [f"v{j}" for j in range(d)])
-        rows = [",".join([f"{t:.6f}", str(s)] + [repr(x) for x in q] + [repr(x) for x in v])
-                for t, s, q, v in zip(record["t_s"], record["seq"], record["q"].tolist(),
-                                      record["v"].tolist())]
-        return atomic_write_text(path, "\n".join([head] + rows) + "\n")
+        record = {k: np.asarray(record[k]) for k in ("t_s", "seq", "q", "v")}
+        head = _csv_head(record["q"].shape[1])
+        return atomic_write_text(path, "\n".join([head] + _csv_rows(record)) + "\n")
     buffer = io.BytesIO()
     np.savez(buffer, **{k: np.asarray(v) for k, v in record.items()})
     return atomic_write_bytes(path, buffer.getvalue())
