@@ -33,6 +33,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_forecasters.py
 	$(PY) benchmarks/bench_live.py --duration 20
 	$(PY) benchmarks/bench_transports.py --duration 20
+	$(PY) benchmarks/bench_tick.py
+	$(PY) benchmarks/bench_load.py --duration 20
 
 clean:
 	rm -rf $(VENV) results .cache build *.egg-info src/*.egg-info

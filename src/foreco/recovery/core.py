@@ -44,6 +44,10 @@ from foreco.recovery.compiled import (lag_sum_rows, lag_sum_step, linear_form, l
 from foreco.recovery.policy import LimitClamp, RecoveryPolicy, sender_forecasts
 from foreco.recovery.stream import RecoveryCounters, RecoveryStream, Status, miss_status
 
+#: the paths of :class:`RecoveryCore` (see its ``engine``)
+CORE_ENGINES = ("auto", "numba", "python", "stream")
+_STATUSES = tuple(Status)  # by value: ON_TIME, FORECAST, HOLD, STOPPED, REJOIN
+
 
 def _check_setup(forecaster: Forecaster, deadline_s: float) -> float:
     if not isinstance(forecaster, Forecaster):
@@ -398,6 +402,16 @@ class RecoveryCore:
         Commands more than this many slots ahead of the next slot are refused (bounds memory).
     policy : RecoveryPolicy, optional
         Policy switches (:mod:`foreco.recovery.policy`); default: the paper's rule.
+    engine : {"auto", "numba", "python", "stream"}
+        How a slot is executed. ``"numba"``: the compiled step of
+        :mod:`foreco.recovery.fast_tick` (one call per slot, no allocation: a missed tick costs
+        a few microseconds), for the forecasters and policies the compiled policy kernel covers
+        (offline linear forecasters; fade, limits, stabilise; not rejoin, resync, piggyback:
+        ConfigError naming why); ``"python"``: the same step's source as plain Python (slow:
+        for tests); ``"stream"``: :class:`~foreco.recovery.stream.RecoveryStream`, every
+        policy. ``"auto"`` (default) takes ``"numba"`` when numba is installed and the policy
+        is covered, else ``"stream"``. All of them execute the same commands bit for bit; the
+        attribute ``engine`` says which one runs.
 
     Notes
     -----
@@ -407,33 +421,71 @@ class RecoveryCore:
 
     def __init__(self, forecaster: Forecaster, period_s: float, deadline_s: float | None = None,
                  *, initial: Any, max_ahead: int = 1000,
-                 policy: RecoveryPolicy | None = None) -> None:
+                 policy: RecoveryPolicy | None = None, engine: str = "auto") -> None:
         period = _check_period(period_s)
         self.deadline_s = _check_setup(forecaster, period if deadline_s is None else deadline_s)
         if policy is not None and not isinstance(policy, RecoveryPolicy):
             raise ConfigError(f"'policy' must be a RecoveryPolicy, got {policy!r}")
+        if not isinstance(engine, str) or engine not in CORE_ENGINES:
+            raise ConfigError(f"'engine' must be one of {CORE_ENGINES}, got {engine!r}")
         self.policy = policy or RecoveryPolicy()
         self.period_s = period
         self.max_ahead = int(max_ahead)
         self._d = forecaster.n_features_
         start = _check_initial(initial, self._d)
-        self._stream = RecoveryStream(forecaster, start, period, self.policy)
-        self.forecaster = self._stream.forecaster
+        self.policy.check_joints(self._d)  # as the stream checks it, whichever path runs
+        if self.policy.pending:
+            raise ConfigError("an 'auto' policy must be calibrated first: "
+                              "foreco.recovery.calibrate(forecaster, validation, period_s)")
+        self._lags = forecaster.history_length
+        self._fast = self._fast_kernel(forecaster, start, period, engine)
+        stream = None if self._fast is not None else RecoveryStream(forecaster, start, period,
+                                                                    self.policy)
+        self._stream = stream
+        self.forecaster = forecaster if stream is None else stream.forecaster
+        #: the path that executes the slots: "numba" or "python" (the compiled step of
+        #: :mod:`foreco.recovery.fast_tick`, or its source), or "stream"
+        self.engine = "stream" if self._fast is None else self._fast_engine
+        self._counters = RecoveryCounters() if stream is None else stream.counters
+        self._slot = 0
         self._pending: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         # late commands kept for resync and piggyback: (arrival time, seq, command, forecast)
         self._late: list[tuple[float, int, np.ndarray, np.ndarray | None]] = []
         self._keep_late = self.policy.resync or self.policy.piggyback is not None
         self._last_status = Status.HOLD
 
+    def _fast_kernel(self, forecaster: Forecaster, start: np.ndarray, period: float,
+                     engine: str) -> Any:
+        """The compiled step's state, or None for the stream (see ``engine``)."""
+        if engine == "stream":
+            return None
+        from foreco.recovery.fast_tick import TickKernel, fast_refusal, have_numba
+
+        reason = fast_refusal(forecaster, self.policy)
+        if engine == "auto":
+            if reason is not None or not have_numba():
+                return None
+            engine = "numba"
+        elif reason is not None:
+            raise ConfigError(f"'engine' is {engine!r} but the fast tick cannot run policy "
+                              f"{self.policy.label()!r}: {reason}; use engine='auto' or "
+                              "'stream'")
+        elif engine == "numba" and not have_numba():
+            raise ConfigError("'engine' is 'numba' but numba is not installed (pip install numba)")
+        self._fast_engine = engine
+        return TickKernel(forecaster, self.policy, start, period, engine)
+
     @property
     def counters(self) -> RecoveryCounters:
         """Telemetry (:class:`~foreco.recovery.stream.RecoveryCounters`)."""
-        return self._stream.counters
+        if self._fast is not None:
+            self._fast.update_counters(self._counters)
+        return self._counters
 
     @property
     def next_slot(self) -> int:
         """Index of the next slot ``tick`` will execute."""
-        return self._stream.slot
+        return self._slot
 
     def on_command(self, seq: int, q: Any, t_s: float, forecast: Any = None) -> bool:
         """Offer command ``seq`` that arrived at ``t_s``; True if it will be executed.
@@ -444,16 +496,16 @@ class RecoveryCore:
         resync and piggyback when those switches are on). The command is copied, so the caller
         may reuse its buffer.
         """
-        c = self.counters
+        c = self._counters  # the packet counters (the slot counters are the path's)
         command = self._valid(q)
         if command is None:
             c.malformed += 1
             return False
         extra = self._valid_forecast(forecast)
-        next_slot = self._stream.slot
+        next_slot = self._slot
         if seq < next_slot or t_s - seq * self.period_s > self.deadline_s:
             c.late += 1
-            if self._keep_late and seq >= next_slot - self._stream._lags - self.max_ahead:
+            if self._keep_late and seq >= next_slot - self._lags - self.max_ahead:
                 self._late.append((float(t_s), int(seq), command, extra))
             return False
         if seq in self._pending:
@@ -470,7 +522,7 @@ class RecoveryCore:
             command = np.array(q, dtype=np.float64)
         except (TypeError, ValueError):
             return None
-        if command.shape != (self._d,) or not np.all(np.isfinite(command)):
+        if command.shape != (self._d,) or not np.isfinite(command).all():
             return None
         return command
 
@@ -494,9 +546,25 @@ class RecoveryCore:
         status : Status
             For a slot that already ran, what the latest slot executed and its status.
         """
-        while self._stream.slot <= i:
-            self._execute_slot(self._stream.slot)
-        return self._stream.last_executed, self._last_status
+        fast = self._fast
+        if fast is None:
+            while self._slot <= i:
+                self._execute_slot(self._slot)
+                self._slot += 1
+            return self._stream.last_executed, self._last_status
+        slot = self._slot
+        if slot <= i:  # the hot path: one compiled call per slot, no validation
+            pending, step, f, s = self._pending, fast.step, fast.f, fast.s
+            while slot <= i:
+                entry = pending.pop(slot, None)
+                if entry is None:
+                    code = step(f, s, fast.dummy, False)
+                else:
+                    code = step(f, s, entry[0], True)
+                slot += 1
+            self._slot = slot
+            self._last_status = _STATUSES[code]
+        return fast.out.copy(), self._last_status
 
     def _execute_slot(self, slot: int) -> None:
         if self._late:

@@ -12,8 +12,16 @@ datagrams never reach the core: they are counted by reason and dropped.
 One thread runs everything: it waits on the inbox until the next slot time, draining
 datagrams (a bounded batch at a time, so a flood cannot delay a tick by more than one batch),
 and ticks every slot whose time has come, in order, logging each one. A tick that runs more
-than one period after its slot time is a *deadline miss caused by the agent itself*
+than one period after its slot time is a *deadline miss* of the agent
 (``agent_deadline_misses``): the robot would have missed a period whatever the network did.
+Such a miss has two possible causes, told apart per tick: the agent's own processing (its
+thread's CPU time from the tick's due time to its start: draining, decoding, a session opening,
+earlier overdue ticks, garbage collection; read as the CPU time since the latest sample at or
+before the due time, the samples being taken when the loop is ahead of schedule and at every
+tick) or the host (the wait on the inbox woke late, or the thread was runnable but not
+running). ``processing_misses`` counts the misses that the processing made:
+the tick would have been within a period without it (lateness minus that CPU time <= one
+period); ``processing`` gives its p50 / p99 / max per tick.
 
 Sessions and the clock: see :mod:`foreco.runtime.clock`. The first valid command opens a
 session: its send time, minus ``seq * period``, fixes the session's slot schedule; slots count
@@ -30,6 +38,7 @@ import collections
 import json
 import threading
 import time
+from time import thread_time_ns
 from typing import Callable
 
 import numpy as np
@@ -45,6 +54,7 @@ from foreco.runtime.transport import as_transport, bound_address
 __all__ = ["Agent"]
 
 _BATCH = 256  # datagrams drained between two clock checks
+_STATUS_NAMES = ("ON_TIME", "FORECAST", "HOLD", "STOPPED", "REJOIN")  # by Status value
 _CORE_COUNTERS = ("late", "duplicate", "out_of_window", "malformed", "limited", "resynced",
                   "piggybacked")
 
@@ -73,6 +83,7 @@ class Agent:
                  sink: Callable[[int, np.ndarray, object], None] | None = None,
                  transport=None) -> None:
         from foreco.recovery import RecoveryCore
+        from foreco.recovery.fast_tick import warm_up
 
         # imported now, not at the first command: an import holds the GIL for tens of ms
         self._core_class = RecoveryCore
@@ -83,6 +94,8 @@ class Agent:
                               "prepare_agent, which takes it from the model file")
         self.setup = setup
         self.config = cfg = setup.config
+        # compile (or load from numba's cache) the core's fast tick now, not on the first tick
+        self.fast_tick = warm_up(setup.forecaster, setup.policy, cfg.period_s)
         self.decoder = setup.decoder
         self.sink = sink
         self._period_ns = int(round(cfg.period_s * 1e9))
@@ -109,6 +122,10 @@ class Agent:
         self.status_counts: dict[str, int] = {}
         self.lateness_ns = RecentSamples()  # bounded: an agent may tick for days
         self.agent_deadline_misses = 0
+        self.processing_misses = 0  # deadline misses the agent's own processing made
+        self.processing_ns = RecentSamples()  # per tick: CPU time from its due time to its start
+        # (monotonic ns, thread CPU ns) samples since the loop was last ahead of schedule
+        self._cpu_marks: collections.deque = collections.deque()
         self.robot_sent = 0
         self.sessions = 0
         self.events: list[dict] = []
@@ -180,6 +197,9 @@ class Agent:
     # ------------------------------------------------------------------ loop
     def _loop(self, end_ns: int | None) -> None:
         inbox, idle_ns = self.inbox, int(self.config.idle_timeout_s * 1e9)
+        marks = self._cpu_marks  # CPU time is per thread: sampled in the one that runs
+        marks.clear()
+        marks.append((monotonic_ns(), thread_time_ns()))
         while not self._stop.is_set():
             now = monotonic_ns()
             if end_ns is not None and now >= end_ns:
@@ -197,6 +217,9 @@ class Agent:
                 timeout = min(due - now, 100_000_000) / 1e9
             else:
                 timeout = 0.1
+            # ahead of the next slot: the next tick's processing delay counts from here
+            marks.clear()
+            marks.append((now, thread_time_ns()))
             self.log.maybe_flush(now)
             if self._telemetry is not None and now >= self._next_telemetry_ns:
                 self._send_telemetry(now)
@@ -267,9 +290,18 @@ class Agent:
         self._next = slot + 1
         lateness = now_ns - due_ns
         self.lateness_ns.append(lateness)
+        cpu = thread_time_ns()
+        marks = self._cpu_marks  # the latest sample at or before the due time: CPU from there
+        while len(marks) > 1 and marks[1][0] <= due_ns:
+            marks.popleft()
+        processing = cpu - marks[0][1]
+        marks.append((now_ns, cpu))
+        self.processing_ns.append(processing)
         if lateness > self._period_ns:
             self.agent_deadline_misses += 1
-        name = status.name
+            if lateness - processing <= self._period_ns:
+                self.processing_misses += 1
+        name = _STATUS_NAMES[status]
         self.status_counts[name] = self.status_counts.get(name, 0) + 1
         if self._out is not None:
             try:
@@ -304,7 +336,7 @@ class Agent:
 
     def summary(self) -> dict:
         """Telemetry: counts (every tick has exactly one status), rejections, jitter."""
-        from foreco import __version__
+        from foreco._version import __version__
 
         totals = dict(self.core_totals)
         longest = self.longest_burst
@@ -337,7 +369,10 @@ class Agent:
             "before_session": self.before_session,
             "robot_sent": self.robot_sent,
             "agent_deadline_misses": self.agent_deadline_misses,
+            "processing_misses": self.processing_misses,
             "tick_lateness": lateness_percentiles_us(self.lateness_ns),
+            "processing": lateness_percentiles_us(self.processing_ns),
+            "fast_tick": self.fast_tick,
             "arrival_delay": lateness_percentiles_us(list(self.arrival_delay_ns)),
             "transport_drops": {k: v for k, v in self.inbox.counters.items() if v},
             "text_send_errors": self.text_send_errors,
