@@ -1,9 +1,22 @@
-"""Shared fixtures: small, smooth, seeded joint streams."""
+"""Shared fixtures: small, smooth, seeded joint streams; a private cache folder."""
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import tempfile
+
 import numpy as np
 import pytest
+
+# The dataset cache defaults to the user's cache folder ($XDG_CACHE_HOME/foreco or
+# ~/.cache/foreco, resolved when used): point it at a folder of this test session, before any
+# test (or subprocess a test starts, which inherits the environment) runs, so the tests never
+# write to the real home. Removed when the session ends.
+_TEST_CACHE = tempfile.mkdtemp(prefix="foreco-test-cache-")
+os.environ["XDG_CACHE_HOME"] = _TEST_CACHE
+atexit.register(shutil.rmtree, _TEST_CACHE, ignore_errors=True)
 
 
 def smooth_stream(n: int = 3000, d: int = 6, seed: int = 0) -> np.ndarray:

@@ -50,16 +50,53 @@ def test_accuracy_config_errors():
         AccuracyConfig(alpha=1.5)
 
 
+def _plan_key(plan):
+    return (plan.burst_len, plan.run, plan.segment, plan.start, plan.n_bursts,
+            plan.delays_s.tobytes())
+
+
 def test_controlled_runs_are_reproducible_and_independent_of_order():
     config = ControlledConfig(burst_lengths=(5, 25), runs=3, run_duration_s=10.0)
-    a = plan_runs(5000, 500, config, margin=10)
-    b = plan_runs(5000, 500, dataclasses.replace(config, burst_lengths=(25,)), margin=10)
-    # the 25-loss runs do not depend on whether the 5-loss runs were planned too... per child seed
-    assert [p.start for p in a] == [p.start for p in plan_runs(5000, 500, config, margin=10)]
-    assert len(b) == 3
-    for plan in a:
+    both = plan_runs(5000, 500, config, margin=10)
+    alone = plan_runs(5000, 500, dataclasses.replace(config, burst_lengths=(25,)), margin=10)
+    swapped = plan_runs(5000, 500, dataclasses.replace(config, burst_lengths=(25, 5)), margin=10)
+    # reproducible: the same config plans the same runs
+    assert [_plan_key(p) for p in both] == [_plan_key(p)
+                                            for p in plan_runs(5000, 500, config, margin=10)]
+    # the K = 25 runs (windows and lost commands) are the same planned alone, with K = 5, and
+    # after or before it; the K = 5 runs likewise in either order
+    k25 = [_plan_key(p) for p in both if p.burst_len == 25]
+    assert len(k25) == 3 == len(alone)
+    assert k25 == [_plan_key(p) for p in alone]
+    assert k25 == [_plan_key(p) for p in swapped if p.burst_len == 25]
+    assert ([_plan_key(p) for p in both if p.burst_len == 5]
+            == [_plan_key(p) for p in swapped if p.burst_len == 5])
+    # and more runs of another K do not shift them either
+    more5 = plan_runs(5000, 500, dataclasses.replace(config, burst_lengths=(5,), runs=7), margin=10)
+    assert [_plan_key(p) for p in more5[:3]] == [_plan_key(p) for p in both if p.burst_len == 5]
+    for plan in both:
         assert np.isinf(plan.delays_s).sum() == plan.burst_len * config.bursts_per_run
         assert np.all(np.isfinite(plan.delays_s[:10]))
+    # distinct (K, run) get distinct runs; a repeated K (which would repeat its runs) is refused
+    assert len({p.delays_s.tobytes() for p in both}) == len(both)
+    with pytest.raises(ConfigError, match="distinct"):
+        ControlledConfig(burst_lengths=(5, 25, 5))
+
+
+def test_controlled_results_of_one_k_do_not_depend_on_the_other_ks():
+    q = Trajectory(smooth_stream(6000, seed=3), 0.02)
+    policies = {"hold": Hold().fit(q), "var": VAR(lags=4).fit(smooth_stream(4000, seed=4))}
+    config = ControlledConfig(burst_lengths=(5, 25), runs=3, run_duration_s=10.0)
+
+    def k25(burst_lengths):
+        result = run_controlled(q, policies, identity_fk,
+                                dataclasses.replace(config, burst_lengths=burst_lengths),
+                                show_progress=False)
+        return [r for r in result.rows if r["burst_len"] == 25]
+
+    with_5, alone, first = k25((5, 25)), k25((25,)), k25((25, 5))
+    assert len(alone) == 6
+    assert with_5 == alone == first     # losses, windows and every metric, row for row
 
 
 def test_controlled_var_below_hold_on_smooth_motion():
@@ -142,7 +179,34 @@ def test_quick_demo_writes_a_complete_report(tmp_path):
             assert row["violations"] == 0 and row["peak_accel"] <= 5.0 + 1e-6
     assert any(r["violations"] > 0 for r in summary if r["policy"] == "var")
     assert payload["config"]["data"]["n_commands"] == 12_000
-    # same seed, same numbers (second run reads the cached data)
-    again = run_demo(config, show_progress=False)
+    # the quick sweep's worst cells, with the sentence saying why hold/var can be far below 1
+    assert "hold/var+auto" in text and "Worst cell per robot count" in text
+    if "is not a bug" in text:
+        assert "plain VAR feeds its own forecasts back" in text
+    assert "Reading the tables:" in text
+    # same seed, same numbers (second run reads the cached data), on one process or several
+    again = run_demo(config, show_progress=False, workers=1)
     payload2 = json.loads((again.parent / "results.json").read_text())
-    assert payload2["controlled"]["summary"] == payload["controlled"]["summary"]
+    assert payload2["controlled"] == payload["controlled"]
+    assert payload2["accuracy"] == payload["accuracy"]
+
+
+def test_accuracy_and_controlled_do_not_depend_on_the_workers():
+    train = Trajectory(smooth_stream(3000, seed=1), 0.02)
+    test = Trajectory(smooth_stream(3000, seed=2), 0.02)
+    config = AccuracyConfig(models=("hold", "ma", "var", "cv"), lags=(1, 2, 4), n_origins=200,
+                            max_horizon=10)
+    fitted: dict = {}
+    one = run_accuracy(train, test, identity_fk, config, show_progress=False, fitted=fitted)
+    two = run_accuracy(train, test, identity_fk, config, show_progress=False, workers=2)
+    assert list(one.rmse_mm) == list(two.rmse_mm)        # same keys, same order
+    for key in one.rmse_mm:
+        assert np.array_equal(one.rmse_mm[key], two.rmse_mm[key])
+        assert np.array_equal(one.rmse_rad[key], two.rmse_rad[key])
+    assert one.best_lags == two.best_lags
+    assert set(fitted) == set(one.rmse_mm) and fitted[("var", 4)].history_length == 4
+    policies = {"hold": fitted[("hold", 1)], "var": fitted[("var", 4)]}
+    cfg = ControlledConfig(burst_lengths=(5, 10), runs=3, run_duration_s=10.0)
+    a = run_controlled(test, policies, identity_fk, cfg, show_progress=False)
+    b = run_controlled(test, policies, identity_fk, cfg, show_progress=False, workers=2)
+    assert a.rows == b.rows

@@ -81,7 +81,10 @@ def test_controlled_one_long_segment_draws_what_it_always_drew():
     config = ControlledConfig(burst_lengths=(5, 25), runs=3, run_duration_s=10.0)
     plans, notes = plan_controlled(5000, 500, config, margin=10)
     assert notes == ()
-    children = np.random.SeedSequence(config.seed).spawn(6)
+    # each (K, run) draws from SeedSequence(seed, spawn_key=(K, run)) (issue 14)
+    children = [np.random.SeedSequence(config.seed, spawn_key=(k, r))
+                for k in config.burst_lengths for r in range(config.runs)]
+    assert len(plans) == len(children) == 6
     for plan, child in zip(plans, children):
         rng = np.random.default_rng(child)
         start = int(rng.integers(0, 5000 - 500 + 1))

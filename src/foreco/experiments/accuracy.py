@@ -17,8 +17,9 @@ Hold, so MA's grid starts at R = 2 to stay a distinct baseline.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from foreco.data.recording import as_segments, check_same_period
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster, make_forecaster, registered_forecasters
-from foreco.experiments.progress import progress_bar
+from foreco.progress import progress_bar
 
 #: models with a fixed history (Hold R = 1, ConstantVelocity R = 2) are evaluated once
 _LAG_FREE = {"hold": 1, "cv": 2}
@@ -172,11 +173,144 @@ def _fit_input(train: Trajectory | Sequence[Trajectory]) -> Any:
     return segments[0] if len(segments) == 1 else segments
 
 
+def can_fork() -> bool:
+    """Whether :func:`fork_map` runs tasks on forked processes here (Linux: fork is safe with
+    numpy and the compiled kernels; elsewhere the tasks run in-process)."""
+    import multiprocessing
+    import sys
+
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+
+
+def _openblas_threads() -> list[tuple[Any, Any]]:
+    """``(set_num_threads, get_num_threads)`` of every OpenBLAS numpy and scipy loaded (found
+    in ``/proc/self/maps``; empty where there is none or no such file)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as maps:
+            libs = sorted({line.split()[-1] for line in maps
+                           if "openblas" in line.lower() and ".so" in line.split()[-1]})
+    except OSError:
+        return []
+    found = []
+    for lib in libs:
+        try:
+            handle = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for prefix, suffix in (("scipy_openblas", "64_"), ("openblas", "64_"),
+                               ("scipy_openblas", ""), ("openblas", "")):
+            setter = getattr(handle, f"{prefix}_set_num_threads{suffix}", None)
+            getter = getattr(handle, f"{prefix}_get_num_threads{suffix}", None)
+            if setter is not None and getter is not None:
+                found.append((setter, getter))
+                break
+    return found
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Run the block with one BLAS thread (restored afterwards).
+
+    The accuracy jobs run on one BLAS thread wherever they run, in this process or on
+    :func:`fork_map`'s workers, so their numbers do not depend on the number of workers (a
+    large least-squares fit on two OpenBLAS threads rounds differently, in the 11th digit);
+    and workers that are themselves the parallelism do not spin two BLAS threads each on the
+    same cores. Best effort: nothing happens where OpenBLAS is not found."""
+    libs = _openblas_threads()
+    previous = [(setter, int(getter())) for setter, getter in libs]
+    for setter, _ in libs:
+        setter(1)
+    try:
+        yield
+    finally:
+        for setter, threads in previous:
+            setter(threads)
+
+
+def _worker_start(parent_pid: int) -> None:
+    from foreco.experiments.local_executor import _die_with_parent
+
+    _die_with_parent(parent_pid, True)
+    for setter, _ in _openblas_threads():   # the workers are the parallelism
+        setter(1)
+
+
+def fork_map(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int = 1
+             ) -> Any:
+    """Yield ``(index, fn(tasks[index]))`` for every task, in completion order.
+
+    With ``workers > 1`` (and :func:`can_fork`), on that many forked processes: they inherit
+    the caller's state (module globals set before the call, e.g. the experiment's data), so
+    only the task and its result are pickled. Each task must compute the same result wherever
+    it runs; callers put the results back in task order, so the output does not depend on the
+    number of workers. Workers end with the parent; an exception stops them at once.
+    """
+    import os
+
+    tasks = list(tasks)
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ConfigError(f"'workers' must be an int >= 1, got {workers!r}")
+    if workers == 1 or len(tasks) <= 1 or not can_fork():
+        for index, task in enumerate(tasks):
+            yield index, fn(task)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from foreco.experiments.local_executor import _stop_pool
+
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
+                               mp_context=multiprocessing.get_context("fork"),
+                               initializer=_worker_start, initargs=(os.getpid(),))
+    futures: dict[Any, int] = {}
+    done = False
+    try:
+        futures = {pool.submit(fn, task): index for index, task in enumerate(tasks)}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+        done = True
+    finally:
+        if done:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool, list(futures))
+
+
+#: the running accuracy experiment, inherited by :func:`fork_map`'s workers
+_STATE: dict[str, Any] = {}
+
+
+def _accuracy_job(index: int) -> tuple[np.ndarray, np.ndarray, Forecaster]:
+    """One (model, R) of the running experiment: RMSE per window (mm, rad) and the model."""
+    s = _STATE
+    model_name, lags = s["jobs"][index]
+    q, origins, h, max_lag = s["q"], s["origins"], s["h"], s["max_lag"]
+    model = s["fit"](model_name, lags) if s["fit"] is not None else \
+        build_model(model_name, lags).fit(s["fit_data"])
+    if model.history_length > max_lag:
+        raise ConfigError(f"{model_name} at R = {lags} needs {model.history_length} "
+                          f"commands of history, more than the {max_lag} every origin has")
+    windows = q[origins[:, None] + np.arange(-model.history_length, 0)]  # (N, R, d)
+    pred_q = model.predict_batch(windows, h)
+    pred_xyz = s["fk"](pred_q.reshape(-1, q.shape[1])).reshape(s["truth_xyz"].shape)
+    return (window_rmse(pred_xyz, s["truth_xyz"]) * 1e3,
+            window_rmse(pred_q, s["truth_q"]) / np.sqrt(q.shape[1]), model)
+
+
+def _job_cost(model: str, lags: int) -> float:
+    """A rough relative cost, to start the slow jobs first (ES fits 6 statsmodels models)."""
+    return {"es": 400.0, "seq2seq": 1e4, "kalman": 60.0}.get(model, float(lags * lags + 1))
+
+
 def run_accuracy(train: Trajectory | Sequence[Trajectory],
                  test: Trajectory | Sequence[Trajectory],
                  forward_kinematics: Callable[[np.ndarray], np.ndarray],
                  config: AccuracyConfig = AccuracyConfig(), show_progress: bool = True,
-                 fit: Callable[[str, int], Forecaster] | None = None) -> AccuracyResult:
+                 fit: Callable[[str, int], Forecaster] | None = None, *,
+                 workers: int = 1,
+                 fitted: dict[tuple[str, int], Forecaster] | None = None) -> AccuracyResult:
     """Evaluate every model and R of ``config`` (see the module docstring).
 
     Parameters
@@ -192,6 +326,12 @@ def run_accuracy(train: Trajectory | Sequence[Trajectory],
     fit : callable, optional
         ``fit(model, R) -> fitted Forecaster``, replacing ``build_model(model, R).fit(train)``
         (e.g. to reuse fitted models or fit with options).
+    workers : int
+        Processes the (model, R) jobs run on (:func:`fork_map`; 1: in this process). Every
+        job computes the same numbers wherever it runs, so the result does not depend on it.
+    fitted : dict, optional
+        Filled with every fitted model by ``(model, R)`` (e.g. to run the best ones without
+        fitting them again).
     """
     if callable(getattr(forward_kinematics, "forward_kinematics", None)):
         forward_kinematics = forward_kinematics.forward_kinematics
@@ -223,19 +363,28 @@ def run_accuracy(train: Trajectory | Sequence[Trajectory],
     truth_xyz = forward_kinematics(truth_q.reshape(-1, q.shape[1])).reshape(len(origins), h, 3)
     jobs = [(m, r) for m in config.models
             for r in candidate_lags(m, config.lags, config.model_lags)]
+    # the slow jobs first (with several workers the last one to finish is then a short one);
+    # the results go back in job order, so nothing depends on the order they ran in
+    order = sorted(range(len(jobs)), key=lambda j: -_job_cost(*jobs[j])) if workers > 1 \
+        else list(range(len(jobs)))
+    _STATE.update(jobs=jobs, q=q, origins=origins, h=h, max_lag=max_lag, fit=fit,
+                  fit_data=fit_data, fk=forward_kinematics, truth_q=truth_q,
+                  truth_xyz=truth_xyz)
+    done: dict[int, tuple[np.ndarray, np.ndarray, Forecaster]] = {}
+    try:
+        with one_blas_thread():
+            for k, out in progress_bar(fork_map(_accuracy_job, order, workers),
+                                       "accuracy: fit + forecast", show_progress,
+                                       total=len(jobs)):
+                done[order[k]] = out
+    finally:
+        _STATE.clear()
     rmse_mm: dict[tuple[str, int], np.ndarray] = {}
     rmse_rad: dict[tuple[str, int], np.ndarray] = {}
-    for model_name, lags in progress_bar(jobs, "accuracy: fit + forecast", show_progress):
-        model = fit(model_name, lags) if fit is not None else \
-            build_model(model_name, lags).fit(fit_data)
-        if model.history_length > max_lag:
-            raise ConfigError(f"{model_name} at R = {lags} needs {model.history_length} "
-                              f"commands of history, more than the {max_lag} every origin has")
-        windows = q[origins[:, None] + np.arange(-model.history_length, 0)]  # (N, R, d)
-        pred_q = model.predict_batch(windows, h)
-        pred_xyz = forward_kinematics(pred_q.reshape(-1, q.shape[1])).reshape(truth_xyz.shape)
-        rmse_rad[(model_name, lags)] = window_rmse(pred_q, truth_q) / np.sqrt(q.shape[1])
-        rmse_mm[(model_name, lags)] = window_rmse(pred_xyz, truth_xyz) * 1e3
+    for j, job in enumerate(jobs):
+        rmse_mm[job], rmse_rad[job], model = done[j]
+        if fitted is not None:
+            fitted[job] = model
     best = {m: min(candidate_lags(m, config.lags, config.model_lags),
                    key=lambda r: float(rmse_mm[(m, r)].mean()))
             for m in config.models}

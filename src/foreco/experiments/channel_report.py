@@ -33,6 +33,8 @@ class ChannelScenario:
     shared_queue: bool = False
     n_commands: int = 50_000
     seed: int = 0
+    #: offered load above capacity: the saturated solution instead of a CapacityError
+    allow_overload: bool = False
 
     def __post_init__(self) -> None:
         for name in ("t_if_s", "period_s"):
@@ -65,7 +67,8 @@ def analyse_channel(scenario: ChannelScenario) -> dict[str, Any]:
     from foreco.channel import command_delays, ieee80211_model
 
     model = ieee80211_model(scenario.profile, scenario.n_stations, scenario.p_if,
-                            t_if_slots(scenario), scenario.load, scenario.period_s)
+                            t_if_slots(scenario), scenario.load, scenario.period_s,
+                            allow_overload=scenario.allow_overload)
     rng = np.random.default_rng(scenario.seed)
     delays = command_delays(model, scenario.n_commands, scenario.period_s, scenario.queue_size,
                             scenario.transport_delay_s, rng, shared_queue=scenario.shared_queue,

@@ -21,9 +21,13 @@ in :attr:`ControlledResult.notes`, never silently: at 20 ms a 30 s run is 1,500 
 150 ms it is 200, and a 16 s episode at 66.7 ms is 240.
 
 Every policy sees the same windows and the same bursts (common random numbers), so
-differences between policies are not sampling noise. Per-run seeds come from
-``SeedSequence(seed).spawn``, so a run's numbers do not depend on the others; a recording of
-one segment at least one run long draws exactly what earlier versions drew.
+differences between policies are not sampling noise. Run ``r`` of burst length K draws from
+its own child seed, ``SeedSequence(seed, spawn_key=(K, r))`` (:func:`run_seed`): keyed by the
+burst length and the run, not by their position in the plan, so a run's window and bursts are
+the same whichever other burst lengths are planned with it, in whatever order, and however many
+runs the others have. (Until issue 14 the child was ``SeedSequence(seed).spawn(n)[b * runs +
+r]``, indexed by the burst length's position ``b``: planning K = 25 alone or after K = 5 drew
+different runs. Numbers from before that change differ for that reason alone.)
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from foreco.data.recording import as_segments, check_same_period
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
 from foreco.experiments.metrics import arm_error, joint_rmse_rad, max_deviation_mm, rmse_mm
-from foreco.experiments.progress import progress_bar
+from foreco.progress import progress_bar
 from foreco.experiments.variants import Variant, as_variant, path_violations
 from foreco.forecast.base import Forecaster
 from foreco.recovery.policy import JointLimits
@@ -66,10 +70,15 @@ class ControlledConfig:
                                          for k in self.burst_lengths):
             raise ConfigError(f"controlled.burst_lengths must be ints >= 1, "
                               f"got {self.burst_lengths!r}")
+        if len(set(self.burst_lengths)) != len(self.burst_lengths):
+            # a run's seed is keyed by (K, run): a repeated K would repeat its runs exactly
+            raise ConfigError(f"controlled.burst_lengths must be distinct, "
+                              f"got {self.burst_lengths!r}")
         if not isinstance(self.runs, int) or self.runs < 1:
             raise ConfigError(f"controlled.runs must be an int >= 1, got {self.runs!r}")
-        if not self.run_duration_s > 0:
-            raise ConfigError(f"controlled.run_duration_s must be > 0, got {self.run_duration_s!r}")
+        if not 0 < self.run_duration_s < float("inf"):
+            raise ConfigError(f"controlled.run_duration_s must be finite and > 0, "
+                              f"got {self.run_duration_s!r}")
         if not isinstance(self.min_gap, int) or self.min_gap < 1:
             raise ConfigError(f"controlled.min_gap must be an int >= 1, got {self.min_gap!r}")
         if not isinstance(self.bursts_per_run, int) or self.bursts_per_run < 1:
@@ -111,9 +120,16 @@ def bursts_that_fit(n_commands: int, burst_len: int, wanted: int, margin: int,
     return max(0, min(int(wanted), (int(n_commands) - int(margin)) // (burst_len + min_gap)))
 
 
+def run_seed(seed: int, burst_len: int, run: int) -> np.random.SeedSequence:
+    """The child seed of run ``run`` of burst length ``burst_len``: ``SeedSequence(seed,
+    spawn_key=(burst_len, run))``, independent of the other burst lengths planned with it."""
+    return np.random.SeedSequence(int(seed), spawn_key=(int(burst_len), int(run)))
+
+
 def plan_controlled(lengths: int | Sequence[int], n_run: int, config: ControlledConfig,
                     margin: int) -> tuple[list[ControlledRun], tuple[str, ...]]:
-    """Draw every run's segment, window and bursts from per-run child seeds.
+    """Draw every run's segment, window and bursts from per-run child seeds
+    (:func:`run_seed`: keyed by (K, run), so a run does not depend on the other K planned).
 
     Parameters
     ----------
@@ -142,10 +158,9 @@ def plan_controlled(lengths: int | Sequence[int], n_run: int, config: Controlled
     if isinstance(n_run, bool) or int(n_run) < 1:
         raise ConfigError(f"'n_run' must be an int >= 1, got {n_run!r}")
     n_seg = sizes.size
-    children = np.random.SeedSequence(config.seed).spawn(len(config.burst_lengths) * config.runs)
     runs: list[ControlledRun] = []
     notes: list[str] = []
-    for b, k in enumerate(config.burst_lengths):
+    for k in config.burst_lengths:
         window = np.minimum(sizes, n_run)
         fits = np.array([bursts_that_fit(w, k, config.bursts_per_run, margin, config.min_gap)
                          for w in window])
@@ -166,7 +181,7 @@ def plan_controlled(lengths: int | Sequence[int], n_run: int, config: Controlled
         weights = sizes[eligible] / sizes[eligible].sum()
         shortened = fewer = 0
         for r in range(config.runs):
-            rng = np.random.default_rng(children[b * config.runs + r])
+            rng = np.random.default_rng(run_seed(config.seed, k, r))
             seg = int(eligible[0]) if eligible.size == 1 else \
                 int(eligible[rng.choice(eligible.size, p=weights)])
             n = int(window[seg])
@@ -246,7 +261,8 @@ def run_controlled(test: Trajectory | Sequence[Trajectory],
                    forward_kinematics: Any,
                    config: ControlledConfig = ControlledConfig(),
                    show_progress: bool = True,
-                   limits: JointLimits | None = None) -> ControlledResult:
+                   limits: JointLimits | None = None, *,
+                   workers: int = 1) -> ControlledResult:
     """Run every policy on every planned run (see the module docstring).
 
     Parameters
@@ -261,6 +277,10 @@ def run_controlled(test: Trajectory | Sequence[Trajectory],
     limits : JointLimits, optional
         The limits violations are counted against (default: the robot's, or the Niryo One's
         when ``forward_kinematics`` is a plain callable).
+    workers : int
+        Processes the runs are spread over (:func:`foreco.experiments.accuracy.fork_map`; 1:
+        in this process). A run's rows do not depend on where it ran (an online forecaster
+        starts every run from its fitted state), so neither does the result.
     """
     segments = as_segments(test, "test")
     period = check_same_period(segments, "test")
@@ -279,34 +299,63 @@ def run_controlled(test: Trajectory | Sequence[Trajectory],
     deadline = period if config.deadline_s is None else config.deadline_s
     plans, notes = plan_controlled([len(s) for s in segments], n_run, config, margin)
     arm = _ReferenceArms(segments, robot, fk, limits, period)
-    rows = []
-    for plan in progress_bar(plans, "controlled runs", show_progress):
-        seg_q = segments[plan.segment].q
-        ideal_q = seg_q[plan.start:plan.start + plan.n_commands]
-        before = _history(seg_q, plan.start)
-        ideal_xyz = fk(ideal_q)
-        for name, variant in variants.items():
-            result = variant.simulate(ideal_q, plan.delays_s, deadline, period)
-            xyz = fk(result.executed)
-            path = np.vstack([before, result.executed])
-            accel = np.abs(np.diff(path, 2, axis=0)).max() / period ** 2
-            rows.append({
-                "burst_len": plan.burst_len, "run": plan.run, "segment": plan.segment,
-                "start": plan.start, "n_commands": plan.n_commands, "bursts": plan.n_bursts,
-                "policy": name,
-                "rmse_mm": rmse_mm(ideal_xyz, xyz),
-                "max_dev_mm": max_deviation_mm(ideal_xyz, xyz),
-                "joint_rmse_rad": joint_rmse_rad(ideal_q, result.executed),
-                "lost": int(np.isinf(plan.delays_s).sum()),
-                "forecast": result.count(Status.FORECAST),
-                "hold": result.count(Status.HOLD),
-                "stopped": result.count(Status.STOPPED),
-                "rejoin": result.count(Status.REJOIN),
-                "violations": path_violations(path, limits, period),
-                "peak_accel": float(accel),
-                **arm.error(plan, result.executed),
-            })
+    if workers != 1:   # build the reference arms once, here, for every worker to inherit
+        for seg in sorted({plan.segment for plan in plans}):
+            arm.build(seg)
+    from foreco.experiments.accuracy import fork_map
+
+    _STATE.update(plans=plans, segments=segments, variants=variants, fk=fk, limits=limits,
+                  deadline=deadline, period=period, arm=arm)
+    per_plan: list[list[dict[str, Any]]] = [[] for _ in plans]
+    todo = list(range(len(plans)))
+    try:
+        if workers != 1 and plans:   # the first run here: it compiles (or loads) the kernels
+            per_plan[0] = _plan_rows(0)   # the workers then inherit instead of each compiling
+            todo = todo[1:]
+        for k, plan_rows in progress_bar(fork_map(_plan_rows, todo, workers),
+                                         "controlled runs", show_progress, total=len(todo)):
+            per_plan[todo[k]] = plan_rows
+    finally:
+        _STATE.clear()
+    rows = [row for plan_rows in per_plan for row in plan_rows]
     return ControlledResult(config, rows, plans, notes, period, len(segments))
+
+
+#: the running controlled experiment, inherited by the forked workers of ``run_controlled``
+_STATE: dict[str, Any] = {}
+
+
+def _plan_rows(index: int) -> list[dict[str, Any]]:
+    """The rows of planned run ``index`` of the running experiment, one per policy."""
+    s = _STATE
+    plan, fk, period, limits = s["plans"][index], s["fk"], s["period"], s["limits"]
+    seg_q = s["segments"][plan.segment].q
+    ideal_q = seg_q[plan.start:plan.start + plan.n_commands]
+    before = _history(seg_q, plan.start)
+    ideal_xyz = fk(ideal_q)
+    rows = []
+    for name, variant in s["variants"].items():
+        result = variant.simulate(ideal_q, plan.delays_s, s["deadline"], period)
+        xyz = fk(result.executed)
+        path = np.vstack([before, result.executed])
+        accel = np.abs(np.diff(path, 2, axis=0)).max() / period ** 2
+        rows.append({
+            "burst_len": plan.burst_len, "run": plan.run, "segment": plan.segment,
+            "start": plan.start, "n_commands": plan.n_commands, "bursts": plan.n_bursts,
+            "policy": name,
+            "rmse_mm": rmse_mm(ideal_xyz, xyz),
+            "max_dev_mm": max_deviation_mm(ideal_xyz, xyz),
+            "joint_rmse_rad": joint_rmse_rad(ideal_q, result.executed),
+            "lost": int(np.isinf(plan.delays_s).sum()),
+            "forecast": result.count(Status.FORECAST),
+            "hold": result.count(Status.HOLD),
+            "stopped": result.count(Status.STOPPED),
+            "rejoin": result.count(Status.REJOIN),
+            "violations": path_violations(path, limits, period),
+            "peak_accel": float(accel),
+            **s["arm"].error(plan, result.executed),
+        })
+    return rows
 
 
 class _ReferenceArms:
@@ -327,13 +376,17 @@ class _ReferenceArms:
         self.clip = (lower, upper)
         self.arms: dict[int, Any] = {}
 
-    def error(self, plan: ControlledRun, executed: np.ndarray) -> dict[str, float]:
+    def build(self, segment: int) -> Any:
+        """The reference arm of ``segment`` (built on first use)."""
         from foreco.robot.arm import ReferenceArm
 
-        if plan.segment not in self.arms:
-            self.arms[plan.segment] = ReferenceArm.from_commands(
-                self.segments[plan.segment].q, config=self.config, forward_kinematics=self.fk)
-        return arm_error([(self.arms[plan.segment], executed, plan.start)], clip=self.clip)
+        if segment not in self.arms:
+            self.arms[segment] = ReferenceArm.from_commands(
+                self.segments[segment].q, config=self.config, forward_kinematics=self.fk)
+        return self.arms[segment]
+
+    def error(self, plan: ControlledRun, executed: np.ndarray) -> dict[str, float]:
+        return arm_error([(self.build(plan.segment), executed, plan.start)], clip=self.clip)
 
 
 def summarise_controlled(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -47,9 +47,13 @@ def lag_data(data: str, robot: Any, sizes: tuple[int, int] = (40_000, 60_000)
 def run_lag_table(data: str = "synthetic", robot_name: str = "niryo_one",
                   lags: Sequence[int] = tuple(range(1, 21)), out: Path | None = None,
                   seed: int = 0, sizes: tuple[int, int] = (40_000, 60_000),
-                  runs: int | None = None) -> list[dict[str, Any]]:
-    """Every (R, spacing, K, policy) of the experiment (module docstring)."""
-    from foreco import __version__
+                  runs: int | None = None, workers: int = 1) -> list[dict[str, Any]]:
+    """Every (R, spacing, K, policy) of the experiment (module docstring); ``workers``: the
+    processes each controlled experiment spreads its runs over (the numbers do not depend on
+    it). A run of burst length K draws from its own seed (``SeedSequence(seed, spawn_key=(K,
+    run))``, :func:`foreco.experiments.controlled.run_seed`), so it is the same run in both
+    spacings' plans only where the spacing's fields do not change the draw."""
+    from foreco._version import __version__
     from foreco.fileio import atomic_write_text
     from foreco.forecast import VAR, Hold
     from foreco.recovery.policy import JointLimits
@@ -73,7 +77,8 @@ def run_lag_table(data: str = "synthetic", robot_name: str = "niryo_one",
             if runs is not None:
                 config = dataclasses.replace(config, runs=runs)
             result = run_controlled(test, variants, robot, config, show_progress=False,
-                                    limits=limits or variants["var+auto"].policy.limits)
+                                    limits=limits or variants["var+auto"].policy.limits,
+                                    workers=workers)
             for row in summarise_controlled(result.rows):
                 records.append({"lags": r, "spacing": spacing, **row})
         print(f"R = {r}: {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
@@ -108,13 +113,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--robot", default="niryo_one")
     parser.add_argument("--lags", default="1-20", help="R values: 1-20 or 1,5,10")
     parser.add_argument("-o", "--output", type=Path)
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes per controlled experiment (same numbers)")
     args = parser.parse_args(argv)
     if "-" in args.lags:
         lo, hi = (int(x) for x in args.lags.split("-"))
         lags = list(range(lo, hi + 1))
     else:
         lags = [int(x) for x in args.lags.split(",")]
-    records = run_lag_table(args.data, args.robot, lags, args.output)
+    records = run_lag_table(args.data, args.robot, lags, args.output, workers=args.workers)
     print(lag_markdown(records))
     print(lag_markdown(records, "arm_rmse_mm_mean"))
     return 0

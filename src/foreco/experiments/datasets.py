@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 from foreco.config import config_hash
 from foreco.data.trajectory import Trajectory
 from foreco.errors import ConfigError
-from foreco.experiments.progress import progress_bar
+from foreco.progress import progress_bar
 
 
 @dataclass(frozen=True)
@@ -20,9 +21,15 @@ class DatasetConfig:
     n_commands: int = 187_109
     period_s: float = 0.02
     seed: int = 0
-    cache_dir: str = ".cache/foreco"
+    #: where built operators are cached; None: the user's cache folder, resolved when used
+    #: (:func:`default_cache_dir`); a path given explicitly is used as given (a relative one
+    #: relative to the working directory)
+    cache_dir: str | None = None
 
     def __post_init__(self) -> None:
+        if self.cache_dir is not None and not isinstance(self.cache_dir, str):
+            raise ConfigError(f"data.cache_dir must be a path (str) or None, got "
+                              f"{self.cache_dir!r}")
         if not isinstance(self.n_commands, int) or self.n_commands < 1000:
             raise ConfigError(f"data.n_commands must be an int >= 1000, got {self.n_commands!r}")
         if not self.period_s > 0:
@@ -30,6 +37,21 @@ class DatasetConfig:
 
 
 _PROFILES = ("experienced", "inexperienced")
+
+
+def default_cache_dir() -> Path:
+    """The user's cache folder for foreco: ``$XDG_CACHE_HOME/foreco`` when ``XDG_CACHE_HOME``
+    is set to an absolute path (the XDG base-directory rule ignores a relative one), else
+    ``~/.cache/foreco``. Read from the environment at each call, not at import."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if xdg and os.path.isabs(xdg) else Path.home() / ".cache"
+    return base / "foreco"
+
+
+def resolve_cache_dir(cache_dir: str | os.PathLike | None) -> Path:
+    """``cache_dir`` as a path: None is :func:`default_cache_dir`; an explicit path is kept
+    (``~`` expanded; a relative path stays relative to the working directory)."""
+    return default_cache_dir() if cache_dir is None else Path(cache_dir).expanduser()
 
 
 def profile_seed(profile: str, seed: int) -> int:
@@ -40,13 +62,13 @@ def profile_seed(profile: str, seed: int) -> int:
 
 def operator_dataset(profile: str, config: DatasetConfig) -> Trajectory:
     """One synthetic operator, loaded from the cache when it was built before."""
-    from foreco import __version__
+    from foreco._version import __version__
     from foreco.data import load_trajectory, save_trajectory, synthetic_operator
     from foreco.data.synthetic import GENERATOR_VERSION
 
     key = config_hash((profile, config.n_commands, config.period_s, config.seed, __version__,
                        GENERATOR_VERSION))
-    path = Path(config.cache_dir) / f"{profile}-{config.seed}-{key}.npz"
+    path = resolve_cache_dir(config.cache_dir) / f"{profile}-{config.seed}-{key}.npz"
     if path.is_file():
         return load_trajectory(path)
     traj = synthetic_operator(profile=profile, n_commands=config.n_commands,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import platform
 import sys
 import time
@@ -21,8 +22,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from foreco.config import config_hash, config_to_dict
 from foreco.errors import ConfigError
+from foreco.fileio import check_output_folder, new_run_dir
 from foreco.experiments.accuracy import (AccuracyConfig, AccuracyResult, accuracy_table,
                                          build_model, run_accuracy)
 from foreco.experiments.controlled import (ControlledConfig, ControlledResult, run_controlled,
@@ -94,7 +98,7 @@ def quick_config(base: DemoConfig = DemoConfig()) -> DemoConfig:
 
 def provenance(config: Any) -> dict[str, Any]:
     """Config, seed, hash and versions that produced a result."""
-    from foreco import __version__
+    from foreco._version import __version__
     import numpy
 
     return {
@@ -107,38 +111,79 @@ def provenance(config: Any) -> dict[str, Any]:
     }
 
 
+#: processes the demo spreads its work over (capped by the machine's cores): the accuracy
+#: jobs and the controlled runs on that many forked workers, the quick sweep beside them. Every
+#: number is computed the same wherever it runs and put back in order, so the report does not
+#: depend on it (a test compares 1 and 2 workers).
+DEMO_WORKERS = 2
+
+
+def demo_workers(workers: int | None = None) -> int:
+    """``workers``, or :data:`DEMO_WORKERS` capped by the cores (1 where fork is unsafe)."""
+    import os
+
+    from foreco.experiments.accuracy import can_fork
+
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ConfigError(f"'workers' must be an int >= 1, got {workers!r}")
+        return workers
+    return max(1, min(DEMO_WORKERS, os.cpu_count() or 1)) if can_fork() else 1
+
+
 def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
-             out=None) -> Path:
-    """Run the demo and return the path of ``report.md``."""
+             out=None, workers: int | None = None) -> Path:
+    """Run the demo and return the path of ``report.md``.
+
+    ``workers``: processes to spread the work over (default :func:`demo_workers`); the
+    numbers do not depend on it. Each fitted model of the accuracy experiment is reused by the
+    controlled experiment at its best R instead of being fitted again on the same data.
+    """
     out = sys.stdout if out is None else out
     from foreco.robot import load_robot
 
     started = time.perf_counter()
+    n_workers = demo_workers(workers)
     robot = load_robot(config.robot)
-    run_dir = _new_run_dir(Path(config.output_dir))      # fails before any work
-    train, test, controlled_test, data_text = _demo_data(config, robot, show_progress)
-    accuracy = run_accuracy(train, test, robot.forward_kinematics, config.accuracy, show_progress)
-    best = accuracy.best_lags
-    limits = _demo_limits(config, robot, train, controlled_test)
-    policies = build_variants(config.policies, lambda name: build_model(
-        name, best.get(name, best.get("var", 5))).fit(train), robot,
-        {"limits": limits.to_mapping()} if limits is not None else None,
-        validation=calibration_split(train))
-    controlled = run_controlled(controlled_test, policies, robot.forward_kinematics,
-                                config.controlled, show_progress, limits=limits)
-    meta = provenance(config)
-    draw = config.figures and _can_plot(out)
-    figures = _figures(run_dir, config, accuracy, controlled, controlled_test, policies, robot,
-                       meta) if draw else {}
-    summary = summarise_controlled(controlled.rows)
-    sweep_dir = _quick_sweep(run_dir, config, show_progress) if config.quick_sweep else None
+    run_dir = new_run_dir(check_output_folder(config.output_dir, "--output-dir"))  # before any work
+    sweep = _start_quick_sweep(run_dir, config, show_progress, n_workers) \
+        if config.quick_sweep else None
+    try:
+        train, test, controlled_test, data_text = _demo_data(config, robot, show_progress)
+        fitted: dict[tuple[str, int], Any] = {}
+        accuracy = run_accuracy(train, test, robot.forward_kinematics, config.accuracy,
+                                show_progress, workers=n_workers, fitted=fitted)
+        best = accuracy.best_lags
+        limits = _demo_limits(config, robot, train, controlled_test)
+
+        def fit_variant(name: str):
+            lags = best.get(name, best.get("var", 5))
+            if (name, lags) in fitted:   # fitted by the accuracy experiment, same data and R
+                return fitted[(name, lags)]
+            return build_model(name, lags).fit(train)
+
+        policies = build_variants(config.policies, fit_variant, robot,
+                                  {"limits": limits.to_mapping()} if limits is not None else None,
+                                  validation=calibration_split(train))
+        controlled = run_controlled(controlled_test, policies, robot.forward_kinematics,
+                                    config.controlled, show_progress, limits=limits,
+                                    workers=n_workers)
+        meta = provenance(config)
+        draw = config.figures and _can_plot(out)
+        figures = _figures(run_dir, config, accuracy, controlled, controlled_test, policies,
+                           robot, meta) if draw else {}
+        summary = summarise_controlled(controlled.rows)
+        sweep_dir, sweep_text = sweep.result() if sweep is not None else (None, "")
+    finally:
+        if sweep is not None:
+            sweep.stop()
+    if sweep_text:
+        print(sweep_text, end="" if sweep_text.endswith("\n") else "\n", file=out)
     elapsed = time.perf_counter() - started
     report = _report_text(config, meta, accuracy, summary, figures, elapsed, data_text,
                           list(getattr(controlled, "notes", ())))
     if sweep_dir is not None:
-        report += ("\n## Interference sweep (quick preset)\n\nA small 802.11 interference sweep "
-                   "(`foreco sweep --quick`): see [sweep/report.md](sweep/report.md). The full "
-                   "sweep is `foreco sweep`.\n")
+        report += _sweep_section(sweep_dir)
     _write_json(run_dir / "results.json", meta, accuracy, controlled, summary)
     path = atomic_write_text(run_dir / "report.md", report)
     print(_summary_text(summary, accuracy), file=out)
@@ -181,7 +226,102 @@ def _demo_limits(config: DemoConfig, robot, train, test):
     return JointLimits.for_data(robot, list(train) + list(test))
 
 
-def _quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool) -> Path | None:
+class _BackgroundSweep:
+    """The quick sweep on a forked process beside the demo's other stages (its notes are
+    collected and printed when it is done); in-process where fork is unavailable."""
+
+    def __init__(self, run_dir: Path, config: DemoConfig, show_progress: bool,
+                 workers: int) -> None:
+        import os
+
+        self.pool = self.future = None
+        self.args = (run_dir, config)
+        self.show_progress = show_progress
+        if workers > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            from foreco.experiments.accuracy import _worker_start
+
+            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"),
+                                            initializer=_worker_start,
+                                            initargs=(os.getpid(),))
+            self.future = self.pool.submit(_quick_sweep_text, run_dir, config)
+
+    def result(self) -> tuple[Path | None, str]:
+        if self.future is not None:
+            return self.future.result()
+        import io
+
+        text = io.StringIO()
+        return _quick_sweep(*self.args, self.show_progress, out=text), text.getvalue()
+
+    def stop(self) -> None:
+        if self.pool is not None:
+            from foreco.experiments.local_executor import _stop_pool
+
+            if self.future is not None and self.future.done():
+                self.pool.shutdown(wait=True)
+            else:
+                _stop_pool(self.pool, [self.future])
+            self.pool = None
+
+
+def _start_quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool,
+                       workers: int) -> _BackgroundSweep:
+    return _BackgroundSweep(run_dir, config, show_progress, workers)
+
+
+def _quick_sweep_text(run_dir: Path, config: DemoConfig) -> tuple[Path | None, str]:
+    """:func:`_quick_sweep` without a progress bar (it runs beside the demo's), and its notes."""
+    import io
+
+    text = io.StringIO()
+    return _quick_sweep(run_dir, config, False, out=text), text.getvalue()
+
+
+def _sweep_section(sweep_dir: Path) -> str:
+    """The demo report's section on the quick sweep: where it is, and its worst cells with
+    the ratios explained (a Hold / VAR below 1 looks wrong and is not)."""
+    text = ("\n## Interference sweep (quick preset)\n\nA small 802.11 interference sweep "
+            "(`foreco sweep --quick`): see [sweep/report.md](sweep/report.md). The full "
+            "sweep is `foreco sweep`.\n")
+    try:
+        from foreco.experiments.sweep_report import cell_means, read_results, worst_cell_table
+
+        means = cell_means(read_results(sweep_dir))
+        var = worst_cell_table(means, "hold", "var")
+        auto = {r["robots"]: r for r in worst_cell_table(means, "hold", "var+auto")}
+    except Exception:       # an older or partial sweep folder: the link is enough
+        return text
+    rows = []
+    for row in var:
+        r = row["robots"]
+        if "ratio_worst" not in row:
+            continue
+        md = {"robots": r, "worst Hold [mm]": row.get("worst_hold_mm"),
+              "worst VAR [mm]": row.get("worst_var_mm"), "hold/var": row["ratio_worst"]}
+        if r in auto and "ratio_worst" in auto[r]:
+            md["worst var+auto [mm]"] = auto[r].get("worst_var+auto_mm")
+            md["hold/var+auto"] = auto[r]["ratio_worst"]
+        rows.append(md)
+    if not rows:
+        return text
+    text += ("\nWorst cell per robot count (mean end-effector RMSE [mm] of each policy's worst "
+             "cell; hold/P divides Hold's worst by P's, so below 1 P is worse than Hold):\n\n"
+             + markdown_table(rows, digits=4))
+    lowest = min(r["hold/var"] for r in rows)
+    if lowest < 1:
+        text += (f"\nhold/var = {lowest:.2g} (plain VAR {1 / lowest:.0f} times worse than Hold) "
+                 "is not a bug: plain VAR feeds its own forecasts back, and over the long runs "
+                 "of misses of a jammed cell they diverge (bounded only by the joint limits), "
+                 "which is why the default policy is the calibrated `var+auto` (fade and limits "
+                 "tuned on held-out training data); its hold/var+auto is shown next to it.\n")
+    return text
+
+
+def _quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool,
+                 out=None) -> Path | None:
     """The sweep's quick preset, when its dependencies (pyarrow) are installed."""
     import importlib.util
     import dataclasses as dc
@@ -198,7 +338,7 @@ def _quick_sweep(run_dir: Path, config: DemoConfig, show_progress: bool) -> Path
                           train_trajectory=config.recording, n_commands=None,
                           robot=config.robot, alpha=config.accuracy.alpha)
     return run_sweep(spec, run_dir / "sweep", executor=LocalExecutor(n_workers=1),
-                     show_progress=show_progress, report=config.figures)
+                     show_progress=show_progress, report=config.figures, out=out)
 
 
 def _can_plot(out) -> bool:
@@ -209,17 +349,6 @@ def _can_plot(out) -> bool:
               "(pip install 'foreco[plot]')", file=out)
         return False
     return True
-
-
-def _new_run_dir(root: Path) -> Path:
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    run_dir = root / stamp
-    suffix = 1
-    while run_dir.exists():
-        run_dir = root / f"{stamp}-{suffix}"
-        suffix += 1
-    run_dir.mkdir(parents=True)
-    return run_dir
 
 
 def _figures(run_dir: Path, config: DemoConfig, accuracy: AccuracyResult,
@@ -273,6 +402,51 @@ def _policy_rows(summary: list[dict[str, Any]], burst_len: int) -> list[dict[str
     return rows
 
 
+def _reading_notes(summary: list[dict[str, Any]]) -> list[str]:
+    """One sentence for each number of the controlled tables that looks wrong and is not."""
+    def at(policy: str) -> dict[int, dict[str, Any]]:
+        return {r["burst_len"]: r for r in summary if r["policy"] == policy}
+
+    hold, var, notes = at("hold"), at("var"), []
+    if hold and any(r["violations"] for r in hold.values()):
+        notes.append("Hold has limit violations and a large peak acceleration although it "
+                     "never moves during a burst: the first real command after the burst jumps "
+                     "the arm from the held pose to where the operator now is.")
+    arm_peaks = {round(r["arm_peak_accel"], 9) for r in summary
+                 if np.isfinite(r.get("arm_peak_accel", np.nan))}
+    if len(arm_peaks) == 1:
+        notes.append(f"The arm's peak acceleration is {arm_peaks.pop():g} rad/s^2 for every "
+                     "policy: the servo model's acceleration limit, which the simulated arm "
+                     "reaches in every run; the command's own peak is the column before.")
+    ma = at("ma")
+    if ma and hold and all(ma[k]["rmse_mm_mean"] > hold[k]["rmse_mm_mean"] for k in hold
+                           if k in ma):
+        notes.append("MA is worse than Hold: the mean of the last R commands lags about "
+                     "(R - 1) / 2 periods behind a moving arm, further than the last command.")
+    auto = at("var+auto")
+    if auto and var and all(auto[k]["rmse_mm_mean"] > var[k]["rmse_mm_mean"] for k in var
+                            if k in auto):
+        notes.append("var+auto is above plain VAR here: on these short, spaced bursts VAR "
+                     "never diverges, so its fade and limits cost a little; they are what keeps "
+                     "it bounded in the long runs of misses where plain VAR diverges (the "
+                     "interference sweep).")
+    def same(policy: str) -> list[int]:
+        return sorted(k for k, r in at(policy).items() if k in var and math.isclose(
+            r["rmse_mm_mean"], var[k]["rmse_mm_mean"], rel_tol=1e-9, abs_tol=1e-12))
+
+    if same("var+piggyback"):
+        notes.append("var+piggyback equals var: every missed command of the controlled "
+                     "experiment is lost, none arrives late, so no piggybacked forecast ever "
+                     "reaches the robot.")
+    faded = same("var+fade")
+    if faded:
+        notes.append(f"var+fade equals var at K = {', '.join(map(str, faded))}: the fade starts "
+                     "only after more consecutive misses (fade.after) than those bursts have.")
+    if not notes:
+        return []
+    return ["\nReading the tables:\n", *[f"- {n}" for n in notes], ""]
+
+
 def _summary_text(summary: list[dict[str, Any]], accuracy: AccuracyResult) -> str:
     lines = ["Controlled losses: mean end-effector RMSE per run [mm]",
              markdown_table(_ratio_rows(summary), digits=3),
@@ -313,6 +487,7 @@ def _report_text(config: DemoConfig, meta: dict[str, Any], accuracy: AccuracyRes
         + ", as finite differences at the command period; peak accel is the largest such "
         "acceleration.\n",
         markdown_table(_policy_rows(summary, max(c.burst_lengths)), digits=3),
+        *_reading_notes(summary),
     ]
     if "controlled" in figures:
         parts += [f"\n![controlled]({figures['controlled']})\n",
