@@ -10,7 +10,8 @@ ticks once per period on its drift-free schedule; the numbers are its own:
   late after its slot time each tick started (the agent's jitter).
 
 The counts must add up: every tick has exactly one status (on time, forecast, hold, stopped,
-rejoin). Run: ``python benchmarks/bench_live.py`` (25 pairs, 60 s each); ``--duration`` and
+rejoin), and every agent must have ticked and received commands: the benchmark exits 1
+otherwise. Run: ``python benchmarks/bench_live.py`` (25 pairs, 60 s each); ``--duration`` and
 ``--pairs`` shorten it; ``--json PATH`` writes the results with config, platform and version.
 """
 
@@ -108,12 +109,23 @@ def main(argv=None) -> dict:
     print(f"p99 tick lateness as a share of the period: {slow['lateness_p99_us'] / (slow['period_s'] * 1e4):.2f} % "
           f"at {1 / slow['period_s']:.0f} Hz x {slow['pairs']}, "
           f"{fast['lateness_p99_us'] / (fast['period_s'] * 1e4):.2f} % at {1 / fast['period_s']:.0f} Hz")
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # also when imported
+    from timing import Checks
+
+    check = Checks("bench_live")
+    for g in groups:
+        rate = f"{g['pairs']} x {1 / g['period_s']:.0f} Hz"
+        check(g["ticks"] == g["accounted"] > 0,
+              f"{rate}: every tick has one status ({g['accounted']} of {g['ticks']})")
+        check(g["sent"] > 0 and 0 < g["on_time"] <= g["sent"] and min(g["per_agent_ticks"]) > 0,
+              f"{rate}: every agent ticked and executed commands on time")
     result = {"foreco_version": __version__, "config": vars(args), "cpus": os.cpu_count(),
               "python": platform.python_version(), "groups": groups}
     if args.json:
         from foreco.fileio import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    check.exit_on_failure()
     return result
 
 

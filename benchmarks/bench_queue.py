@@ -5,9 +5,12 @@ queue of ``--queue-size`` (Q counts the command in service). Reported as command
 
 - fast, sampling + recursion: ``command_delays`` (best of ``--repeats``);
 - fast, recursion alone: ``queue_delays`` on the pre-drawn service times (best of repeats);
-- the pure-Python fallback of the same recursion (one run);
-- Ciw with its own ``HyperExponential`` service (``ciw_command_delays``, one run);
-- Ciw replaying the fast path's service times (``ciw_queue_delays``, one run), checked equal.
+- the pure-Python fallback of the same recursion (best of ``--baseline-repeats``);
+- Ciw with its own ``HyperExponential`` service (``ciw_command_delays``, best of
+  ``--baseline-repeats``);
+- Ciw replaying the fast path's service times (``ciw_queue_delays``, best of
+  ``--baseline-repeats``), checked equal: exits 1 when the drop decisions, the sojourn times or
+  the two engines disagree.
 
 The numba compilation (or the load of its on-disk cache) is done by a warm-up call before any
 timing and is excluded. Target: fast (with sampling) / Ciw >= 300x.
@@ -17,11 +20,10 @@ from __future__ import annotations
 
 import argparse
 import platform
-import time
 from typing import Any
 
 import numpy as np
-from timing import best_of
+from timing import Checks, best_of
 
 
 def builtin_mixture(p_fail: float = 0.3) -> Any:
@@ -76,6 +78,8 @@ def main() -> None:
     parser.add_argument("--queue-size", type=int, default=10, help="Q, in service included")
     parser.add_argument("--transport", type=float, default=0.001, help="D in seconds")
     parser.add_argument("--repeats", type=int, default=20, help="repeats of the fast timings")
+    parser.add_argument("--baseline-repeats", type=int, default=2,
+                        help="repeats of the Python fallback and Ciw timings (best of)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -100,16 +104,13 @@ def main() -> None:
     t_fast = best_of(lambda: command_delays(mix, n, args.period, q, args.transport,
                                             np.random.default_rng(seeds[1])), args.repeats)
     t_rec = best_of(lambda: queue_delays(arrivals, service, q), args.repeats)
-    t0 = time.perf_counter()
+    b = args.baseline_repeats
     fallback = queue_delays(arrivals, service, q, engine="python")
-    t_py = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    ciw_command_delays(mix, n, args.period, q, args.transport, np.random.default_rng(seeds[2]))
-    t_ciw = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t_py = best_of(lambda: queue_delays(arrivals, service, q, engine="python"), b)
+    t_ciw = best_of(lambda: ciw_command_delays(mix, n, args.period, q, args.transport,
+                                               np.random.default_rng(seeds[2])), b)
     ref_sojourn, ref_admitted = ciw_queue_delays(arrivals, service, q)
-    t_ciw_given = time.perf_counter() - t0
+    t_ciw_given = best_of(lambda: ciw_queue_delays(arrivals, service, q), b)
 
     sojourn, admitted = queue_delays(arrivals, service, q)
     same_drops = bool(np.array_equal(admitted, ref_admitted))
@@ -121,9 +122,9 @@ def main() -> None:
 
     print(f"fast, sampling + recursion (numba, best of {args.repeats}): {rate(t_fast)}")
     print(f"fast, recursion alone      (numba, best of {args.repeats}): {rate(t_rec)}")
-    print(f"fast, recursion alone      (pure-Python fallback, 1 run): {rate(t_py)}")
-    print(f"Ciw, own HyperExponential service           (1 run): {rate(t_ciw)}")
-    print(f"Ciw, replaying the same service times       (1 run): {rate(t_ciw_given)}")
+    print(f"fast, recursion alone      (pure-Python fallback, best of {b}): {rate(t_py)}")
+    print(f"Ciw, own HyperExponential service           (best of {b}): {rate(t_ciw)}")
+    print(f"Ciw, replaying the same service times       (best of {b}): {rate(t_ciw_given)}")
     print(f"ratio fast (sampling + recursion) / Ciw (HyperExponential): {t_ciw / t_fast:,.0f}x"
           f"  [target >= 300x]")
     print(f"ratio fast recursion / Ciw (same service times):            "
@@ -132,6 +133,12 @@ def main() -> None:
           f"{max_dw:.1e} s; numba == Python fallback: {same_engines}; "
           f"dropped {1 - admitted.mean():.4f}")
     print("numba warm-up (compilation or cache load) excluded from all timings")
+    check = Checks("bench_queue")
+    check(same_drops, "Ciw and the fast recursion drop the same commands (same service times)")
+    check(max_dw < 1e-9, f"Ciw's sojourn times equal the fast recursion's (max |diff| "
+          f"{max_dw:.1e} s < 1e-9)")
+    check(same_engines, "numba recursion == pure-Python fallback, bit for bit")
+    check.exit_on_failure()
 
 
 if __name__ == "__main__":

@@ -11,11 +11,13 @@ core:
 - numpy batch: ``simulate_detailed(engine="python")``, the no-numba path (best of
   ``--python-repeats``);
 - previous loop: the batch path before the compiled kernel, one ``_predict_next`` call per miss
-  (VAR only; Hold was and is a vectorised forward fill), one run, for reference;
+  (VAR only; Hold was and is a vectorised forward fill), best of ``--stepwise-repeats``, for
+  reference;
 - step-wise: a :class:`RecoveryCore` fed ``on_command``/``tick`` in time order as
   ``tests/recovery/test_core.py::run_stepwise`` does; the event list is built and sorted before
-  the clock starts, so only the core's calls are timed (one run over ``--stepwise-n`` commands,
-  the first of the trajectory; the rate is per command-step, so it scales linearly).
+  the clock starts, so only the core's calls are timed (best of ``--stepwise-repeats`` over
+  ``--stepwise-n`` commands, the first of the trajectory; the rate is per command-step, so it
+  scales linearly).
 
 A policy case follows: ``var+fade+limits+stabilise`` (fade with ``coast`` and ``guard_window``,
 limits from the data as the sweep builds them, :meth:`JointLimits.for_data`) over the same stream
@@ -26,7 +28,8 @@ and channels, the compiled policy kernel (``simulate_detailed(engine="numba")``,
 
 Batch timings include the input validation of ``simulate_detailed``, as a sweep would call it.
 The numba compilation (or the load of its on-disk cache) is done by a warm-up call before any
-timing and is excluded. The paths are checked to execute the same trajectory (bit for bit).
+timing and is excluded. The paths are checked to execute the same trajectory (bit for bit;
+the previous loop to rounding); the benchmark exits 1 when a check fails.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ import time  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
-from timing import best_of  # noqa: E402
+from timing import Checks, best_of  # noqa: E402
 
 
 def previous_loop(q: np.ndarray, delays: np.ndarray, forecaster: Any,
@@ -106,6 +109,8 @@ def main() -> None:
     parser.add_argument("--python-repeats", type=int, default=3)
     parser.add_argument("--stepwise-n", type=int, default=187_109,
                         help="commands timed through the step-wise core (first of the stream)")
+    parser.add_argument("--stepwise-repeats", type=int, default=2,
+                        help="repeats of the step-wise core and the previous loop (best of)")
     parser.add_argument("--policy-python-repeats", type=int, default=1,
                         help="repeats of the Python stream in the policy case")
     parser.add_argument("--sweep-steps", type=float, default=4.5e9)
@@ -147,6 +152,7 @@ def main() -> None:
         return steps / t
 
     summary: dict[str, dict[str, float]] = {}
+    check = Checks("bench_recovery")
     for channel, delays in channels.items():
         missed = delays > deadline
         print(f"\n== {channel}: {missed.mean():.2%} missed, longest run "
@@ -159,15 +165,18 @@ def main() -> None:
             compiled_result, numpy_result = run("numba"), run("python")
             t_nb = best_of(lambda: run("numba"), args.repeats)
             t_py = best_of(lambda: run("python"), args.python_repeats)
-            t_sw, sw_exec, sw_status = stepwise(q[:m], delays[:m], model, period, deadline)
+            sw_runs = [stepwise(q[:m], delays[:m], model, period, deadline)
+                       for _ in range(max(1, args.stepwise_repeats))]
+            t_sw = min(r[0] for r in sw_runs)
+            _, sw_exec, sw_status = sw_runs[0]
+            s = args.stepwise_repeats
             rows = [("compiled batch (numba, best of %d)" % args.repeats, t_nb, n),
                     ("numpy batch (no numba, best of %d)" % args.python_repeats, t_py, n)]
             if not isinstance(model, Hold):
-                t0 = time.perf_counter()
                 old = previous_loop(q, delays, model, deadline)
-                rows.append(("previous loop, _predict_next per miss (1 run)",
-                             time.perf_counter() - t0, n))
-            rows.append((f"step-wise RecoveryCore (1 run, {m:,} commands)", t_sw, m))
+                t_old = best_of(lambda: previous_loop(q, delays, model, deadline), s)
+                rows.append((f"previous loop, _predict_next per miss (best of {s})", t_old, n))
+            rows.append((f"step-wise RecoveryCore (best of {s}, {m:,} commands)", t_sw, m))
             for label, t, steps in rows:
                 print(f"{name:<8} {label:<44} {rate(t, steps):>16,.0f} {t * 1e3:>8.1f} ms")
             r_sw = rate(t_sw, m)
@@ -183,11 +192,15 @@ def main() -> None:
                 diff = np.max(np.abs(old - compiled_result.executed))
                 note += f"; max |compiled - previous loop| {diff:.1e} rad (summation order)"
             print(f"{'':<8} {note}")
+            check(same, f"{name}, {channel}: compiled == numpy == step-wise, bit for bit")
+            if not isinstance(model, Hold):
+                check(diff < 1e-6, f"{name}, {channel}: compiled == previous loop to rounding "
+                      f"(chained forecasts amplify it; max |diff| {diff:.1e} < 1e-6 rad)")
             summary.setdefault(channel, {})
             summary[channel].update({f"{name} compiled": rate(t_nb),
                                      f"{name} numpy": rate(t_py), f"{name} step-wise": r_sw})
 
-    policy_case(q, channels, var, [train, test], args, deadline, period)
+    policy_case(q, channels, var, [train, test], args, deadline, period, check)
 
     steps, cores = args.sweep_steps, args.cores
     print(f"\n== recovery cost of the full sweep: {steps:.2g} command-steps, half Hold, half VAR, "
@@ -199,10 +212,12 @@ def main() -> None:
             parts.append(f"{path} {core_s / cores / 60:,.1f} min")
         print(f"{channel}: " + ", ".join(parts))
     print("numba warm-up (compilation or cache load) excluded from all timings")
+    check.exit_on_failure()
 
 
 def policy_case(q: np.ndarray, channels: dict[str, np.ndarray], var: Any, recordings: list,
-                args: argparse.Namespace, deadline: float, period: float) -> None:
+                args: argparse.Namespace, deadline: float, period: float,
+                check: Checks) -> None:
     """``var+fade+limits+stabilise``: the compiled policy kernel against the Python stream."""
     from foreco.recovery import JointLimits, parse_variant, simulate_detailed
 
@@ -234,6 +249,7 @@ def policy_case(q: np.ndarray, channels: dict[str, np.ndarray], var: Any, record
                 and c == stream_result.counters)
         print(f"{'':<44} ratio compiled / Python stream {t_py / t_nb:,.0f}x; compiled == stream "
               f"(commands, status, counters, bit for bit): {same}")
+        check(same, f"policy, {channel}: compiled kernel == Python stream, bit for bit")
         print(f"{'':<44} counters: forecast {c.forecast:,}, hold {c.hold:,}, stopped "
               f"{c.stopped:,}, limited {c.limited:,}, beyond_limits {c.beyond_limits:,}, guarded "
               f"{c.guarded:,}, longest burst {c.longest_burst}")

@@ -12,8 +12,10 @@ Reported: seconds per cell-repetition of each, their ratio, where the time goes 
 default run (the cell's 802.11 model solve, simulation, command metrics, violations, arm), and
 the full grid's estimated wall time on ``--workers`` cores (cells x 40 repetitions, the
 802.11 solve once per cell). The context (fits, calibration, reference arm) is built before
-any timing and reported apart. Target (issue 13): the full default sweep under 15 minutes on
-2 cores.
+any timing and reported apart. Both runs are timed the same way (one pass over the same cells,
+after the same warm-up). The Hold rows of the two runs must be identical (same seeds, same
+channel draws): the benchmark exits 1 when they are not. Target (issue 13): the full default
+sweep under 15 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -24,8 +26,11 @@ import platform
 import time
 from typing import Any
 
+from timing import Checks
 
-def _timed_cells(spec: Any, ctx: Any, cells: list[int]) -> tuple[float, dict[str, float]]:
+
+def _timed_cells(spec: Any, ctx: Any, cells: list[int],
+                 rows: list | None = None) -> tuple[float, dict[str, float]]:
     """Seconds per cell-repetition (802.11 solve excluded) and a breakdown, by wrapping the
     sweep's own functions."""
     import foreco.experiments.sweep as sw
@@ -49,7 +54,9 @@ def _timed_cells(spec: Any, ctx: Any, cells: list[int]) -> tuple[float, dict[str
     try:
         t0 = time.perf_counter()
         for cell in cells:
-            sw.cell_rows(spec, ctx, cell)
+            out = sw.cell_rows(spec, ctx, cell)
+            if rows is not None:
+                rows.extend(out)
         total = time.perf_counter() - t0
     finally:
         sw.cell_model, sw._run_metrics, sw.arm_error = originals
@@ -73,7 +80,7 @@ def main() -> None:
     print(f"foreco {__version__}, Python {platform.python_version()}; default sweep "
           f"({base.n_cells} cells x {base.repetitions} repetitions), sampled cells {cells}, "
           f"{args.repetitions} repetitions each")
-    results = {}
+    results, rows = {}, {}
     for label, policies in (("baseline: hold alone", ("hold",)),
                             ("default policies", base.policies)):
         spec = dataclasses.replace(base, policies=policies, repetitions=args.repetitions)
@@ -82,7 +89,8 @@ def main() -> None:
         from foreco.experiments.sweep import cell_rows
         cell_rows(dataclasses.replace(spec, repetitions=1), ctx, cells[0])   # warm-up (numba)
         setup = time.perf_counter() - t0
-        per_rep, parts = _timed_cells(spec, ctx, cells)
+        rows[label] = []
+        per_rep, parts = _timed_cells(spec, ctx, cells, rows[label])
         results[label] = (per_rep, parts)
         solve = parts["802.11 solve per cell"]
         full = (base.n_cells * (base.repetitions * per_rep + solve)) / args.workers
@@ -95,6 +103,20 @@ def main() -> None:
     ratio = results["default policies"][0] / results["baseline: hold alone"][0]
     print(f"\ndefault / baseline time per cell-repetition: {ratio:.2f}x "
           f"(4 policies and the arm against Hold alone)")
+    check = Checks("bench_sweep")
+
+    def hold_rows(label: str) -> str:  # the spec's hash differs (its policies): left out
+        import json
+
+        return json.dumps([{k: v for k, v in r.items() if k != "config_hash"}
+                           for r in rows[label] if r.get("policy") == "hold"],
+                          sort_keys=True, default=str)  # NaN == NaN as text
+
+    alone, default = hold_rows("baseline: hold alone"), hold_rows("default policies")
+    n_hold = sum(r.get("policy") == "hold" for r in rows["baseline: hold alone"])
+    check(n_hold == len(cells) * args.repetitions and alone == default,
+          f"the Hold rows of both runs are identical ({n_hold} rows)")
+    check.exit_on_failure()
 
 
 if __name__ == "__main__":

@@ -207,6 +207,31 @@ def main(argv=None) -> int:
         from foreco.runtime.telemetry import write_json_atomic
 
         write_json_atomic(args.json, report)
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from timing import Checks
+
+    check = Checks("bench_transports")
+    udp_late = [] if reference is None else runs["udp"][0]["late"]
+    if reference is not None:  # the reference itself against the simulator on the link's losses
+        from foreco.recovery import simulate
+        from foreco.runtime.link import link_delays
+
+        if udp_late == 0:
+            expected = simulate(q, link_delays(link), setup.forecaster, args.deadline_s)
+            check(np.array_equal(reference["executed"], expected),
+                  "udp run 1: executes simulate() on the link's losses, bit for bit")
+        else:
+            print(f"udp run 1: {udp_late} late commands; not compared with simulate()")
+    for kind, item in report["transports"].items():
+        for i, differ in enumerate(item["slots_differing_from_udp"] or []):
+            late = item["late_commands"][i]
+            if late == 0 and udp_late == 0:  # no timing excuse: the streams must be equal
+                check(differ == 0, f"{kind} run {i + 1}: the same stream as udp ({differ} slots "
+                      f"differ, no late command on either)")
+            else:
+                print(f"{kind} run {i + 1}: {differ} slots differ from udp, explained by late "
+                      f"commands ({late} here, {udp_late} on udp); not checked")
+    check.exit_on_failure()
     return 0
 
 

@@ -2,7 +2,9 @@
 
 Baseline: ``statsmodels.tsa.api.VAR(y).fit(R)`` and ``results.forecast(history, 1)``.
 Data: the first 80 % of the built-in experienced operator (about 150k x 6), R = 20.
-Prints medians, p99 and the ratios baseline / foreco (> 1: foreco is faster).
+Fits: best of ``--repeats`` on each side; one-step forecasts: median and p99 of ``--calls``
+timed calls on each side, on the same windows. Prints the ratios baseline / foreco (> 1: foreco
+is faster). Exits 1 when the two disagree (coefficients, intercept or forecasts).
 
 Run: ``make bench`` (or ``python benchmarks/bench_var.py --lags 20 --repeats 5``).
 """
@@ -11,19 +13,9 @@ from __future__ import annotations
 
 import argparse
 import platform
-import time
 
 import numpy as np
-from timing import timed
-
-
-def _time_calls(fn, n: int) -> np.ndarray:
-    out = np.empty(n)
-    for i in range(n):
-        t0 = time.perf_counter_ns()
-        fn()
-        out[i] = time.perf_counter_ns() - t0
-    return out / 1e3  # microseconds
+from timing import Checks, best_of, per_call_us as _time_calls
 
 
 def main() -> None:
@@ -46,12 +38,12 @@ def main() -> None:
           f"{np.__version__}, Python {platform.python_version()}; data {y.shape}, R={args.lags}, "
           f"seed {args.seed}")
 
-    fit_ours = np.array([timed(lambda: VAR(lags=args.lags).fit(y)) for _ in range(args.repeats)])
-    fit_sm = np.array([timed(lambda: StatsmodelsVAR(y).fit(args.lags, trend="c"))
-                       for _ in range(args.repeats)])
+    fit_ours = best_of(lambda: VAR(lags=args.lags).fit(y), args.repeats)
+    fit_sm = best_of(lambda: StatsmodelsVAR(y).fit(args.lags, trend="c"), args.repeats)
     ours = VAR(lags=args.lags).fit(y)
     ref = StatsmodelsVAR(y).fit(args.lags, trend="c")
     max_diff = float(np.abs(ours.coef_ - ref.coefs).max())
+    check = Checks("bench_var")
 
     rng = np.random.default_rng(args.seed)
     starts = rng.integers(args.lags, len(y), size=args.calls)
@@ -63,8 +55,8 @@ def main() -> None:
     it = iter(range(10**9))
     hot_t = _time_calls(lambda: ours._predict_next(windows[next(it) % args.calls]), args.calls)
 
-    print(f"\nfit (s, median of {args.repeats}): statsmodels {np.median(fit_sm):.3f}, "
-          f"foreco {np.median(fit_ours):.3f}  -> ratio {np.median(fit_sm) / np.median(fit_ours):.1f}x"
+    print(f"\nfit (s, best of {args.repeats} each): statsmodels {fit_sm:.3f}, "
+          f"foreco {fit_ours:.3f}  -> ratio {fit_sm / fit_ours:.1f}x"
           f"   (max |coef diff| {max_diff:.1e})")
     print(f"one-step forecast (us, {args.calls} calls):")
     print(f"  {'':28s}{'median':>10s}{'p99':>10s}{'ratio med':>11s}{'ratio p99':>11s}")
@@ -72,6 +64,20 @@ def main() -> None:
                     ("foreco recovery hot path", hot_t)):
         print(f"  {name:28s}{np.median(t):10.2f}{np.percentile(t, 99):10.2f}"
               f"{np.median(sm_t) / np.median(t):10.1f}x{np.percentile(sm_t, 99) / np.percentile(t, 99):10.1f}x")
+    sample = windows[:200]
+    theirs = np.array([ref.forecast(w, 1)[0] for w in sample])
+    api = np.array([ours.predict(w, 1)[0] for w in sample])
+    hot = np.array([ours._predict_next(w) for w in sample])
+    scale = float(np.abs(y).max())
+    check(max_diff < 1e-8, f"coefficients equal statsmodels' (max |diff| {max_diff:.1e} < 1e-8)")
+    check(np.allclose(ours.intercept_, np.asarray(ref.params)[0], rtol=0, atol=1e-8),
+          "intercepts equal statsmodels'")
+    check(np.allclose(api, theirs, rtol=0, atol=1e-9 * scale),
+          f"predict() equals statsmodels forecast() on 200 windows (max |diff| "
+          f"{np.abs(api - theirs).max():.1e})")
+    check(np.allclose(hot, api, rtol=0, atol=1e-12 * scale),
+          "the recovery hot path equals predict()")
+    check.exit_on_failure()
 
 
 if __name__ == "__main__":

@@ -31,8 +31,28 @@ def test_analysis_is_seeded_and_consistent():
     a, b = analyse_channel(scenario), analyse_channel(scenario)
     np.testing.assert_array_equal(a["delays_s"], b["delays_s"])
     # losses come from the retry limit (the buffer is not the bottleneck at this load)
-    assert abs(a["lost_fraction"] - a["model"].loss_probability) < 0.01
+    assert_loss_matches_the_model(a, scenario.n_commands)
     assert a["on_time_fraction"] == pytest.approx(np.mean(a["delays_s"] <= 0.02))
+
+
+def assert_loss_matches_the_model(analysis: dict, n: int, z: float = 4.0) -> None:
+    """The simulated loss share is the model's ``p`` to within ``z`` binomial standard errors
+    (n independent Bernoulli(p) commands): a relative bound, not a fixed 0.01 that a loss of
+    7e-4 could never fail."""
+    p, lost = analysis["model"].loss_probability, analysis["lost_fraction"]
+    assert 0 < p < 1
+    se = np.sqrt(p * (1 - p) / n)
+    assert abs(lost - p) <= z * se, (lost, p, se)
+
+
+def test_lost_fraction_is_the_model_loss_within_binomial_error():
+    """At a load where the retry limit loses ~4.5 % of the commands, 4 standard errors are
+    ~13 % of p: a loss off by a fifth, or none at all, fails."""
+    scenario = ChannelScenario(n_stations=25, p_if=0.3, t_if_s=0.01, n_commands=20_000, seed=3)
+    a = analyse_channel(scenario)
+    assert a["model"].loss_probability > 0.03
+    assert_loss_matches_the_model(a, scenario.n_commands)
+    np.testing.assert_allclose(a["lost_fraction"], np.mean(np.isinf(a["delays_s"])))
 
 
 def test_bad_channel_arguments_are_readable(capsys):

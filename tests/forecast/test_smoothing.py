@@ -88,15 +88,22 @@ def test_fit_gives_parameters_in_range():
 
 
 def test_fit_equals_statsmodels_estimates():
+    """Our fit against statsmodels' own, independently run one: its default optimisation (a
+    brute-force grid of starting points, which ``fit`` skips), whose optimum the parameters must
+    match, and whose SSE ours must reach (ours scored by statsmodels with them held fixed)."""
     y = noisy(1200, 3e-3, seed=2, d=2)
     model = ExponentialSmoothing().fit(y)
     for j in range(2):
-        ref = holtwinters.ExponentialSmoothing(y[:, j], trend="add", damped_trend=True).fit(
-            use_brute=False)
+        ref = holtwinters.ExponentialSmoothing(y[:, j], trend="add", damped_trend=True).fit()
         np.testing.assert_allclose(
             [model.alpha_[j], model.beta_[j], model.phi_[j]],
             [ref.params["smoothing_level"], ref.params["smoothing_trend"],
-             ref.params["damping_trend"]], rtol=0, atol=1e-12)
+             ref.params["damping_trend"]], rtol=0, atol=1e-4)
+        ours = holtwinters.ExponentialSmoothing(y[:, j], trend="add", damped_trend=True).fit(
+            smoothing_level=model.alpha_[j], smoothing_trend=model.beta_[j],
+            damping_trend=model.phi_[j], use_brute=False)
+        assert ours.params["smoothing_level"] == model.alpha_[j]  # held, not re-fitted
+        assert ours.sse <= ref.sse * (1 + 1e-6), (ours.sse, ref.sse)
 
 
 def test_fit_uses_only_the_first_max_train_rows():

@@ -122,14 +122,44 @@ def test_equivalence_for_random_switches_delays_and_deadlines(seed, deadline, sw
     np.testing.assert_array_equal(status, batch.status)
 
 
+def assert_paper_rule(q, delays, forecaster, deadline_s, start, executed, status, name=""):
+    """The paper's rule, stated independently of foreco.recovery, slot by slot: a command on time
+    (delay <= deadline) is executed as sent; on a miss the executed command is the forecaster's
+    public ``predict`` from the last R *executed* commands (while fewer than R have been
+    executed, the arm holds: the previous executed command, or the start pose)."""
+    lags = forecaster.history_length
+    for i in range(len(q)):
+        if delays[i] <= deadline_s:
+            want, want_status = q[i], Status.ON_TIME
+            np.testing.assert_array_equal(executed[i], want, err_msg=f"{name} slot {i}")
+        elif i < lags:
+            want, want_status = (executed[i - 1] if i else start), Status.HOLD
+            np.testing.assert_array_equal(executed[i], want, err_msg=f"{name} slot {i}")
+        else:
+            window = executed[i - lags:i]
+            want, want_status = forecaster.predict(window)[0], Status.FORECAST
+            # one step's rounding only (predict is a matrix product, the recovery a fixed-order
+            # lag sum); checked per slot, as chained forecasts of a diverging VAR amplify it
+            scale = max(1.0, float(np.abs(window).max()))
+            np.testing.assert_allclose(executed[i], want, rtol=0, atol=1e-12 * scale,
+                                       err_msg=f"{name} slot {i}")
+        assert status[i] == want_status, (name, i, status[i], want_status)
+
+
 def test_a_plain_policy_is_the_paper_rule(var):
     rng = np.random.default_rng(3)
     q = smooth_stream(800)
     delays = bursty_delays(rng, len(q), PERIOD)
-    plain = simulate_detailed(q, delays, var, PERIOD)
-    with_policy = simulate_detailed(q, delays, var, PERIOD, policy=RecoveryPolicy(),
-                                    period_s=PERIOD)
-    np.testing.assert_array_equal(plain.executed, with_policy.executed)
+    delays[2] = np.inf  # a miss before R commands were executed: held
+    missed = delays > PERIOD
+    assert missed[var.history_length:].sum() > 100  # bursts of forecasts, chained
+    runs = {"plain": simulate_detailed(q, delays, var, PERIOD, engine="python"),
+            "plain, auto engine": simulate_detailed(q, delays, var, PERIOD),
+            "RecoveryPolicy()": simulate_detailed(q, delays, var, PERIOD,
+                                                  policy=RecoveryPolicy(), period_s=PERIOD)}
+    for name, result in runs.items():
+        assert not np.allclose(result.executed[missed], q[missed], atol=1e-3)  # not the commands
+        assert_paper_rule(q, delays, var, PERIOD, q[0], result.executed, result.status, name)
 
 
 # -- limits ---------------------------------------------------------------------------------

@@ -34,8 +34,8 @@ def test_foreco_live_cli_short_run(tmp_path, model_file, capsys, transport):
         counts = run["counts"]
         assert counts["ticks"] == sum(counts[k] for k in ("on_time", "forecast", "hold",
                                                           "stopped", "rejoin"))
-        assert run["rmse_robot_mm"] is not None and run["rmse_commands_mm"] is not None
-        assert (out / f"joint_states-bursts5-{run['variant']}.npz").is_file()
+        assert_rmse_from_the_files(run, out / f"joint_states-bursts5-{run['variant']}.npz",
+                                   data)
         added = run["agent_added_latency"]  # one value per tick the robot received
         assert added["n"] == run["agent"]["robot_sent"] and added["p50_us"] > 0
         assert run["transport"] == run["agent"]["transport"] == transport
@@ -43,6 +43,38 @@ def test_foreco_live_cli_short_run(tmp_path, model_file, capsys, transport):
     assert hold["counts"]["forecast"] == 0 and foreco["counts"]["forecast"] > 0
     printed = capsys.readouterr().out
     assert "report" in printed and f"results in {out}" in printed
+
+
+def assert_rmse_from_the_files(run: dict, states_file, data: dict) -> None:
+    """The published RMSEs are finite, >= 0 and what the run's own files give: the robot's
+    recorded joint states and the executed commands (the ``.npz``) against the replayed commands
+    (``config``'s source and start) and their perfect-link servo trajectory (``servo``)."""
+    from foreco.robot import load_robot
+    from foreco.runtime.controller import load_replay
+    from foreco.runtime.servo import ServoConfig, ServoModel
+
+    for key in ("rmse_robot_mm", "rmse_commands_mm"):
+        assert isinstance(run[key], float) and np.isfinite(run[key]) and run[key] >= 0, run[key]
+    config, n = data["config"], data["n_commands"]
+    commands = load_replay(config["source"]).window(config["start"], n)
+    states = np.load(states_file)
+    robot_q, executed = states["q"][:n], states["executed"][:n]
+    assert len(robot_q) == run["robot_periods"] and len(executed) == run["executed_slots"] == n
+    servo = ServoModel(ServoConfig(**{**data["servo"], "initial_position":
+                                      tuple(data["servo"]["initial_position"])}))
+    servo.reset(commands[0])
+    ideal = servo.run(commands)[0]
+    fk = load_robot(config["robot"]).forward_kinematics
+
+    def rmse_mm(a, b):
+        return float(np.sqrt(np.mean(np.sum((fk(a) - fk(b)) ** 2, axis=-1))) * 1e3)
+
+    assert run["rmse_robot_mm"] == pytest.approx(rmse_mm(ideal[:len(robot_q)], robot_q),
+                                                 rel=1e-9, abs=1e-12)
+    assert run["rmse_commands_mm"] == pytest.approx(rmse_mm(commands, executed),
+                                                    rel=1e-9, abs=1e-12)
+    if run["counts"]["on_time"] < n:  # something was forecast or held: not the commands
+        assert run["rmse_commands_mm"] > 0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -46,17 +46,33 @@ def test_bursts_inject_forecasts_and_counts_add_up(model_file):
 
 
 def test_forged_tampered_replayed_never_executed(key_file):
+    import threading
+    import time
+
+    from foreco.runtime.protocol import Decoder
+
     q = commands(N)
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     pipe = Pipeline(q, None, key=KEY, key_file=str(key_file), deadline_s=0.15)
     target = pipe.agent.address
     evil = np.full(6, 0.5)
     sent = {"forged": 0, "tampered": 0, "unauth": 0, "replayed": 0}
+    # an eavesdropper on the wire: a copy of every genuine datagram the controller sent
+    captured, lock = [], threading.Lock()
+    outbox = pipe.controller.outbox
+    send = outbox.send
+
+    def tapped_send(wire, *args, **kwargs):
+        out = send(wire, *args, **kwargs)
+        with lock:  # after the send: the original is on its way before any copy
+            captured.append(bytes(wire))
+        return out
+
+    outbox.send = tapped_send
 
     def attack():
-        import time
-
         time.sleep(0.4)
+        replayed_upto = 0
         for seq in range(0, N, 2):
             wire = encode(Command(seq=seq + 1, sent_ns=time.time_ns(), joints=evil, gripper=0.0),
                           key=b"not the right key, 32 bytes long")
@@ -71,17 +87,33 @@ def test_forged_tampered_replayed_never_executed(key_file):
             attacker.sendto(encode(Command(seq=seq + 1, sent_ns=time.time_ns(), joints=evil,
                                            gripper=0.0)), target)
             sent["unauth"] += 1
+            with lock:  # replay, unchanged, every genuine datagram captured since the last time
+                fresh, replayed_upto = captured[replayed_upto:], len(captured)
+            for wire in fresh:
+                attacker.sendto(wire, target)
+                sent["replayed"] += 1
             time.sleep(0.02)
 
     summary = pipe.run(during=attack)
-    # replay every genuine command the agent accepted (from the controller's own datagrams)
+    assert sent["replayed"] >= N // 2, sent  # most of the stream was replayed
+    # what was replayed was genuine: it verifies under the key, carrying the stream's commands
+    genuine = Decoder(6, key=KEY)
+    decoded = [genuine.decode(wire) for wire in captured]
+    assert [c.seq for c in decoded] == list(range(len(captured)))
+    np.testing.assert_array_equal(np.array([c.joints for c in decoded[:N]]), q)
     assert not any(np.array_equal(x, evil) for x in pipe.executed)
     assert pipe.status[:N] == ["ON_TIME"] * N
     np.testing.assert_array_equal(np.array(pipe.executed[:N]), q)
     r = summary["rejections"]
     assert r.get("bad_tag", 0) == sent["forged"] + sent["tampered"]
     assert r.get("missing_tag", 0) == sent["unauth"]
+    # every replay refused and counted (just after the original: "replayed"; one that falls
+    # behind the lateness bound: "stale"), none accepted: the agent took each command once
+    assert r.get("replayed", 0) + r.get("stale", 0) == sent["replayed"], (r, sent)
+    assert r.get("replayed", 0) > 0
+    assert summary["accepted"] == len(captured) >= N
     assert summary["received"] == summary["accepted"] + summary["rejected"]
+    assert summary["received"] == len(captured) + sum(sent.values())
     attacker.close()
 
 

@@ -522,12 +522,45 @@ def test_load_key_missing_directory_and_unreadable(tmp_path):
     assert "nope.key" in str(exc.value)
     with pytest.raises(ConfigError, match="directory"):
         load_key(tmp_path)
-    if os.name == "posix" and os.geteuid() != 0:  # root reads anything
+    if os.name == "posix" and os.geteuid() != 0:  # root reads anything: see the next test
         locked = tmp_path / "locked.key"
         locked.write_text(KEY.hex())
         locked.chmod(0)
         with pytest.raises(ConfigError, match="not readable"):
             load_key(locked)
+
+
+def test_load_key_unreadable_as_any_user(tmp_path, monkeypatch):
+    """An unreadable key file, also where the tests run as root (CI), which reads anything: the
+    file is opened through ``open`` and that open is refused here as the kernel refuses it for
+    a mode-0 file to another user."""
+    import builtins
+
+    locked = tmp_path / "locked.key"
+    locked.write_text(KEY.hex())
+    real_open = builtins.open
+
+    def refusing_open(file, *args, **kwargs):
+        if os.fspath(file) == os.fspath(locked):
+            raise PermissionError(13, "Permission denied", os.fspath(file))
+        return real_open(file, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", refusing_open)
+    with pytest.raises(ConfigError, match="not readable") as exc:
+        load_key(locked)
+    assert str(locked) in str(exc.value)
+    monkeypatch.undo()
+    assert load_key(locked) == KEY  # the same file, readable again
+
+
+@pytest.mark.skipif(os.name != "posix", reason="symbolic links of POSIX")
+def test_load_key_other_os_errors_name_the_file(tmp_path):
+    """Any other OSError (a symbolic link loop: ELOOP, for root too) is a ConfigError."""
+    loop = tmp_path / "loop.key"
+    loop.symlink_to(loop)
+    with pytest.raises(ConfigError, match="cannot be read") as exc:
+        load_key(loop)
+    assert str(loop) in str(exc.value)
 
 
 def test_key_file_round_trip_with_decoder(tmp_path):

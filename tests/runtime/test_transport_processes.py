@@ -97,15 +97,26 @@ def test_agent_process_between_a_ros_teleop_node_and_the_niryo_topic(ros_master,
     assert summary["robot_sent"] == summary["ticks"] == len(trajectories) == len(statuses)
     assert [statuses[i] for i in sorted(lost)] == ["FORECAST"] * 5
     assert statuses[:40] == ["ON_TIME"] * 40 and statuses[45:100] == ["ON_TIME"] * 55
+    from foreco.forecast import load_forecaster
+    from foreco.recovery import simulate
+
+    model = load_forecaster(model_file)
+    lags = model.history_length
+    executed = np.array([message.points[0].positions for message in trajectories[:100]])
     for i, message in enumerate(trajectories[:100]):
         assert list(message.joint_names) == NAMES and len(message.points) == 1
         point = message.points[0]
         assert point.time_from_start.to_sec() == 0.02 and message.header.stamp.to_nsec() == 0
-        if i in lost:
-            assert np.isfinite(point.positions).all()
-            assert not np.array_equal(point.positions, q[i])
+        if i in lost:  # the model's own forecast from the R commands the robot got before
+            np.testing.assert_allclose(point.positions, model.predict(executed[i - lags:i])[0],
+                                       rtol=0, atol=1e-12, err_msg=f"slot {i}")
+            assert not np.allclose(point.positions, q[i], rtol=0, atol=1e-6)
         else:
             np.testing.assert_array_equal(point.positions, q[i])
+    # and the stream is the simulator's for those losses
+    delays = np.zeros(100)
+    delays[sorted(lost)] = np.inf
+    np.testing.assert_allclose(executed, simulate(q, delays, model, 0.3), rtol=0, atol=1e-12)
     line = json.loads(telemetry[-1])
     assert line["ticks"] > 0 and line["accepted"] <= 95
 

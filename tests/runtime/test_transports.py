@@ -46,12 +46,35 @@ def _assert_same_stream(result: dict, reference: dict) -> None:
     assert result["status"][:N] == reference["status"][:N]
 
 
-def test_udp_reference_forecasts_the_bursts(udp_run):
-    lost = np.flatnonzero(np.isinf(_delays()))
-    assert len(lost) == 15 and udp_run["link"]["dropped"] == 15
-    assert [udp_run["status"][i] for i in lost] == ["FORECAST"] * 15
-    on_time = [i for i in range(N) if i not in set(lost)]
-    np.testing.assert_array_equal(udp_run["executed"][on_time], commands(N)[on_time])
+def assert_the_recovery_rule(result: dict, model_file) -> None:
+    """The executed stream is the recovery rule's, checked against the model itself (not
+    against another live run): every on-time slot executes its command, every lost slot the
+    model's own forecast from the R commands executed before it, and the whole stream is what
+    ``simulate`` gives for the link's delays (one plain VAR: bit for bit)."""
+    from foreco.forecast import load_forecaster
+    from foreco.recovery import Status, simulate_detailed
+
+    model, q, delays = load_forecaster(model_file), commands(N), _delays()
+    executed, status = result["executed"][:N], result["status"][:N]
+    lost = np.flatnonzero(np.isinf(delays))
+    assert len(lost) == 15 and lost.min() >= model.history_length
+    assert [status[i] for i in lost] == ["FORECAST"] * 15
+    on_time = np.setdiff1d(np.arange(N), lost)
+    assert [status[i] for i in on_time] == ["ON_TIME"] * len(on_time)
+    np.testing.assert_array_equal(executed[on_time], q[on_time])
+    lags = model.history_length
+    for i in lost:
+        np.testing.assert_allclose(executed[i], model.predict(executed[i - lags:i])[0],
+                                   rtol=0, atol=1e-12, err_msg=f"slot {i}")
+        assert not np.allclose(executed[i], q[i], rtol=0, atol=1e-6)  # not the lost command
+    sim = simulate_detailed(q, delays, model, 0.3)
+    np.testing.assert_array_equal(executed, sim.executed)
+    assert status == [Status(k).name for k in sim.status]
+
+
+def test_udp_reference_forecasts_the_bursts(udp_run, model_file):
+    assert udp_run["link"]["dropped"] == 15
+    assert_the_recovery_rule(udp_run, model_file)
 
 
 def _delays():
@@ -62,6 +85,7 @@ def _delays():
 
 def test_zenoh_executes_the_udp_stream(udp_run, model_file):
     result = _run("zenoh", model_file)
+    assert_the_recovery_rule(result, model_file)
     _assert_same_stream(result, udp_run)
     assert result["agent"]["transport"] == "zenoh"
     assert result["link"]["dropped"] == 15 and result["robot"]["received"] >= N
@@ -69,12 +93,14 @@ def test_zenoh_executes_the_udp_stream(udp_run, model_file):
 
 def test_zenoh_authenticated_executes_the_udp_stream(udp_run, model_file, key_file):
     result = _run("zenoh", model_file, key_file)
+    assert_the_recovery_rule(result, model_file)
     _assert_same_stream(result, udp_run)
     assert result["agent"]["authenticated"] and result["agent"]["rejected"] == 0
 
 
 def test_ros1_executes_the_udp_stream(udp_run, model_file, ros_master):
     result = _run("ros1", model_file)
+    assert_the_recovery_rule(result, model_file)
     _assert_same_stream(result, udp_run)
     assert result["agent"]["transport"] == "ros1"
     assert result["agent"]["transport_drops"] == {}
