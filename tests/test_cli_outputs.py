@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,11 +34,15 @@ def test_output_file_checks(tmp_path, blocker):
         check_output_folder(blocker, "--output-dir")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_read_only_folder_is_refused(tmp_path):
+def test_read_only_folder_is_refused(tmp_path, monkeypatch):
     folder = tmp_path / "ro"
     folder.mkdir()
     folder.chmod(0o500)
+    if os.geteuid() == 0:     # root may write anywhere (CI runs as root): the kernel's answer
+        import foreco.fileio  # for a read-only mount, which refuses root too
+        real = os.access
+        monkeypatch.setattr(foreco.fileio.os, "access",
+                            lambda p, mode: False if Path(p) == folder else real(p, mode))
     try:
         with pytest.raises(ConfigError, match="not writable"):
             check_output_file(folder / "m.npz")

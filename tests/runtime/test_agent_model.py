@@ -113,3 +113,13 @@ def test_cli_agent_refuses_and_runs_at_the_model_period(model_150ms, tmp_path, c
     assert done.returncode == 0, done.stderr
     record = json.loads(summary.read_text())
     assert record["config"]["period_s"] == 0.15 and record["warnings"] == []
+
+
+def test_a_bad_policy_stored_in_the_model_file_is_refused_naming_the_file(tmp_path):
+    """load_forecaster checks only the stored policy's shape; the agent checks its meaning
+    before any work and blames the model file, not 'agent.policy'."""
+    model = VAR(lags=2).fit(smooth_stream(400))
+    model.recovery_policy_ = {"limits": {"lower": [-1.0] * 5, "upper": [1.0] * 5}}
+    path = model.save(tmp_path / "bad-policy.npz")
+    with pytest.raises(ConfigError, match="policy stored in model file .*bad-policy.npz"):
+        prepare_agent(AgentConfig(model_file=str(path), joint_count=6))

@@ -364,6 +364,9 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
                                      limits=base)
         policy.check_joints(config.joint_count)
     except ForecoError as exc:
+        if config.policy is None and wanted is not None:   # it came from the model file
+            raise ConfigError(f"the policy stored in model file {config.model_file!r}: "
+                              f"{exc}") from None
         raise ConfigError(f"'agent.policy' = {config.policy!r}: {exc}") from None
     key = load_key(config.key_file) if config.key_file else None
     robot_key = load_key(config.robot_key_file) if config.robot_key_file else None
