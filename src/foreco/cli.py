@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -203,10 +204,15 @@ def _train(args: argparse.Namespace) -> int:
         print(f"alpha {args.alpha:g}: training on {describe_recording(segments)}; "
               f"{describe_recording(test)} held out")
     model = build_model(args.model, args.lags).fit(segments)
+    if args.robot and all(math.isfinite(v) for v in (*robot.lower, *robot.upper)):
+        # what the data were checked against travels with the model (not for continuous joints)
+        model.limits_ = {"robot": str(args.robot), "lower": [float(v) for v in robot.lower],
+                         "upper": [float(v) for v in robot.upper]}
     if not args.no_calibrate:
         _calibrate_into(model, segments, args.robot or "niryo_one")
     path = model.save(args.output)
-    print(f"trained {model!r} on {model.fit_summary_.describe()} -> {path}")
+    print(f"trained {model!r} on {model.fit_summary_.describe()} (data hash "
+          f"{model.data_sha256_}) -> {path}")
     return 0
 
 

@@ -154,3 +154,24 @@ def as_trajectory_array(y: Any, name: str = "y", min_rows: int = 1) -> np.ndarra
         bad = np.argwhere(~np.isfinite(array))[0]
         raise DataError(f"'{name}' holds a non-finite value at row {int(bad[0])}, column {int(bad[1])}")
     return array
+
+
+def commands_sha256(arrays: Any, period_s: float) -> str:
+    """A short SHA-256 (16 hex digits) of joint commands and their period: which data a model
+    was trained on or a calibration measured, so a file can say what produced it.
+
+    Parameters
+    ----------
+    arrays : sequence of ndarray of shape (n_k, d)
+        The segments' commands, in order.
+    period_s : float
+        Their period.
+    """
+    import hashlib
+
+    digest = hashlib.sha256()
+    for q in arrays:
+        digest.update(np.ascontiguousarray(q, dtype=np.float64).tobytes())
+        digest.update(repr(float(period_s)).encode())
+    return digest.hexdigest()[:16]
+

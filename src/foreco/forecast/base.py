@@ -24,10 +24,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from foreco.trajectory import Trajectory, as_trajectory_array
+from foreco.trajectory import Trajectory, as_trajectory_array, commands_sha256
 from foreco.errors import ConfigError, DataError, NotFittedError
 from foreco.fileio import atomic_open
-from foreco.forecast.linear_form import companion_radius, declared_linear_form
+from foreco.forecast.model_checks import (  # noqa: F401 (MAX_COMPANION_RADIUS: its old home)
+    MAX_COMPANION_RADIUS, check_stable, stored_policy, stored_provenance)
 
 _REGISTRY: dict[str, type["Forecaster"]] = {}
 _FORMAT = "foreco-forecaster-v1"
@@ -242,6 +243,13 @@ class Forecaster:
         The calibrated recovery policy stored with the model (``foreco train`` calibrates one,
         :func:`foreco.recovery.calibrate`; :func:`foreco.recovery.policy.policy_to_mapping`
         form), which ``foreco agent`` runs unless told otherwise; None: none stored.
+    data_sha256_ : str or None
+        :func:`foreco.trajectory.commands_sha256` of the commands ``fit`` was given (every
+        segment, used or not): which data produced the model. None: unknown (an old file).
+    limits_ : dict or None
+        ``{"robot": name, "lower": [...], "upper": [...]}`` (rad): the joint position limits the
+        training data were checked against (``foreco train --robot``); ``foreco agent`` warns
+        when it bounds commands differently. None: not recorded.
     """
 
     name: ClassVar[str] = ""
@@ -257,6 +265,8 @@ class Forecaster:
     joint_names_: tuple[str, ...] | None = None
     fit_summary_: FitSummary | None = None
     recovery_policy_: dict | None = None
+    data_sha256_: str | None = None
+    limits_: dict | None = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -326,6 +336,7 @@ class Forecaster:
         self.n_features_ = int(arrays[0].shape[1])
         self.period_s_ = data.period_s
         self.joint_names_ = data.joint_names
+        self.data_sha256_ = commands_sha256(data.arrays, data.period_s or 0.0)
         return self
 
     def predict(self, history: Any, steps: int = 1) -> np.ndarray:
@@ -464,6 +475,8 @@ class Forecaster:
             "fit_summary": None if self.fit_summary_ is None else self.fit_summary_.to_dict(),
             "foreco_version": __version__,
             "recovery_policy": self.recovery_policy_,
+            "data_sha256": self.data_sha256_,
+            "limits": self.limits_,
         }
         arrays = {f"state_{k}": np.asarray(getattr(self, k)) for k in self._state_names}
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
@@ -537,47 +550,10 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
             raise DataError(f"model file {str(source)!r}: '{key}' holds non-finite values")
         setattr(model, key, state[key])
     model._after_load()
-    model.recovery_policy_ = _stored_policy(header, str(source))
-    _check_stable(model, str(source))
+    model.recovery_policy_ = stored_policy(header, str(source))
+    model.data_sha256_, model.limits_ = stored_provenance(header, model.n_features_, str(source))
+    check_stable(model, str(source))
     return model
-
-
-#: a model file whose one-step forecast, fed back, has a companion spectral radius above this is
-#: refused: its chain grows by more than 2.7x per second at 50 Hz on its worst mode (fitted VARs
-#: of smooth motion sit at 0.999 to 1.0001: positions integrate velocities)
-MAX_COMPANION_RADIUS = 1.02
-
-
-def _check_stable(model: Forecaster, source: str) -> None:
-    """Refuse a linear model whose fed-back forecast chain explodes.
-
-    Uses the form the model declares (``_linear_form``, VAR's included); the stock models that
-    declare none (Hold, MovingAverage) cannot explode.
-    """
-    form = None if model.online else declared_linear_form(model)
-    if form is None:
-        return
-    radius = companion_radius(form[0], model.history_length)
-    if not radius <= MAX_COMPANION_RADIUS:
-        raise DataError(f"model file {source!r}: its forecast chain explodes (companion "
-                        f"spectral radius {radius:.6g} > {MAX_COMPANION_RADIUS}); refit it")
-
-
-def _stored_policy(header: dict[str, Any], source: str) -> dict | None:
-    """The calibrated policy of a model file's header (None when absent).
-
-    Here it is data that travels with the model: a table, or a DataError naming the file. The
-    recovery layer builds the policy from it where it runs it
-    (:func:`foreco.recovery.policy_from_mapping` and ``check_joints`` in
-    :func:`foreco.runtime.agent_config.prepare_agent`), which checks the switches and the limits.
-    """
-    stored = header.get("recovery_policy")
-    if stored is None:
-        return None
-    if not isinstance(stored, dict) or not all(isinstance(k, str) for k in stored):
-        raise DataError(f"model file {source!r}: 'recovery_policy' is invalid: it must be a "
-                        f"table of switches or null, got {stored!r}")
-    return stored
 
 
 def _training_record(header: dict[str, Any], d: int, source: str

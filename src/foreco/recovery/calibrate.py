@@ -38,7 +38,6 @@ the limits bound both; the experiments measure them (docs/recovery.md).
 
 from __future__ import annotations
 
-import hashlib
 import math
 from typing import Any
 
@@ -51,6 +50,7 @@ from foreco.recovery.compiled import lag_sum_rows, linear_form
 from foreco.recovery.limits import JointLimits
 from foreco.recovery.policy import Calibration, Fade, RecoveryPolicy, Stabilise
 from foreco.recovery.stability import stabilised_form, velocity_radius
+from foreco.trajectory import commands_sha256
 
 __all__ = ["calibrate", "data_hash", "error_curves"]
 
@@ -64,11 +64,8 @@ AFTERS = (0, 1, 2, 3, 4, 5, 7, 10, 15, 20, 25, 30, 40)
 
 def data_hash(segments: Any) -> str:
     """A short SHA-256 of the commands and period of ``segments`` (what a calibration saw)."""
-    digest = hashlib.sha256()
-    for segment in as_segments(segments, "validation"):
-        digest.update(np.ascontiguousarray(segment.q, dtype=np.float64).tobytes())
-        digest.update(repr(float(segment.period_s)).encode())
-    return digest.hexdigest()[:16]
+    items = as_segments(segments, "validation")
+    return commands_sha256([s.q for s in items], items[0].period_s)
 
 
 def _windows(segments: list, lags: int, horizon: int, max_windows: int

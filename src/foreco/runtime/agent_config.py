@@ -375,11 +375,35 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
     # the decoder's bounds: the limits the policy uses, else 'limits', else the URDF's
     bounds = next((b for b in (policy.limits, base, robot) if b is not None), None)
     limits = None if bounds is None else (bounds.lower, bounds.upper)
+    trained = _trained_limits_note(forecaster, config, limits)
+    notes += [trained] if trained else []
     decoder = Decoder(config.joint_count, key=key, limits=limits,
                       tolerance=config.limits_tolerance)
     for note in notes:  # once every check has passed
         print(f"foreco agent: warning: {note}", file=sys.stderr, flush=True)
     return AgentSetup(config, forecaster, policy, key, robot_key, decoder, notes)
+
+
+def _trained_limits_note(forecaster: Any, config: AgentConfig, limits: Any) -> str | None:
+    """A warning when the model file's training data were checked against other joint limits
+    than the ones the agent bounds commands by (a model trained for another arm or joint map)."""
+    stored = getattr(forecaster, "limits_", None)
+    if stored is None:
+        return None
+    where = f"model file {config.model_file!r} was trained on data checked against "
+    where += f"{stored.get('robot', 'the')} limits {stored['lower']} .. {stored['upper']} rad"
+    if limits is None:
+        return f"{where}; the agent bounds no command (no limits configured)"
+    lower, upper = (np.asarray(v, dtype=np.float64) for v in limits)
+    if np.allclose(lower, stored["lower"], atol=1e-9) and np.allclose(upper, stored["upper"],
+                                                                       atol=1e-9):
+        return None
+    inside = bool(np.all(lower >= np.asarray(stored["lower"]) - config.limits_tolerance)
+                  and np.all(upper <= np.asarray(stored["upper"]) + config.limits_tolerance))
+    if inside:      # the agent's bounds are the same or tighter (e.g. a data envelope): fine
+        return None
+    return (f"{where}; the agent accepts commands up to {lower.round(6).tolist()} .. "
+            f"{upper.round(6).tolist()} rad, outside those: check the arm and joint map")
 
 
 def _limits_robot(config: AgentConfig) -> Any:
