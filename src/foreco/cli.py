@@ -287,7 +287,7 @@ def _channel(args: argparse.Namespace) -> int:
         queue_size=args.queue_size, transport_delay_s=args.transport_ms / 1e3,
         deadline_s=None if args.deadline_ms is None else args.deadline_ms / 1e3,
         shared_queue=args.shared_queue, n_commands=args.n_commands, seed=args.seed,
-        allow_overload=args.allow_overload)
+        allow_overload=args.allow_overload, service=args.service)
     if args.output_dir:
         from foreco.fileio import check_output_folder
 
@@ -788,6 +788,8 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--transport-ms", type=float, default=0.0, help="transport delay D [ms]")
     channel.add_argument("--deadline-ms", type=float, help="deadline (default: one period)")
     channel.add_argument("--shared-queue", action="store_true", help="all robots share the AP queue")
+    channel.add_argument("--service", choices=("exact", "hexp"), default="hexp",
+                         help="AP service law: exact (backoff counters drawn) or hexp (the paper's)")
     channel.add_argument("--allow-overload", action="store_true",
                          help="offered load above capacity: the saturated solution instead of "
                               "an error")

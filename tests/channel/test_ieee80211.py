@@ -69,7 +69,8 @@ def test_no_interferer_means_no_interference_and_the_paper_formula():
     extra = sol.mean_delay_s - sol.paper_delay_s
     assert np.all(extra >= 0)
     assert np.all(extra <= sol.profile.success_s * (1 + np.arange(R)))
-    assert extra[0] < sol.profile.slot_s
+    # (the wait: half an idle slot or half a busy period, which is ~ 14 slots; 9.3 us here)
+    assert extra[0] < 0.1 * sol.profile.success_s
 
 
 def test_one_station_never_collides():
@@ -253,3 +254,35 @@ def test_non_convergence_is_a_clear_error():
 
     with pytest.raises(ConvergenceError, match="converge"):
         ieee80211_model("802.11g", 25, 0.3, 1111, max_iter=1)
+
+
+def test_burst_ramp_lowers_the_late_stage_failures_towards_the_monte_carlo():
+    # 25 stations, p_if 0.3, 10 ms: the others' retries pile up during an active burst, so a
+    # frame's late backoffs last longer and escape the burst more often. Monte Carlo (40 x 1 s,
+    # seed 11): loss 0.0241 +- 0.0021, P(fail | attempt 6) 0.332; mean field 0.0392 / 0.423
+    from foreco.channel.ieee80211 import _Problem, _solve
+    from foreco.channel.ieee80211_chain import _burst_ramp, _grid
+
+    old = ieee80211_model(n_stations=25, p_if=0.3, t_if_slots=1111, burst_ramp=False)
+    new = ieee80211_model(n_stations=25, p_if=0.3, t_if_slots=1111, burst_ramp=True)
+    assert new.loss_probability < 0.9 * old.loss_probability
+    assert new.p_fail_by_attempt[-1] < old.p_fail_by_attempt[-1] - 0.01
+    assert new.p_fail_by_attempt[0] == pytest.approx(old.p_fail_by_attempt[0], abs=1e-3)
+    # the multipliers rise with the stage and are 1 without an interferer burst
+    prof = IEEE80211G
+    pb = _Problem(prof, 25, 0.3, 1111, 50.0, _grid(prof, 1111))
+    taus = _solve(pb, 1e-12, 200)[0]
+    _, ch, envs = pb.update(taus)
+    rho = _burst_ramp(prof, 0.3, 1111 * prof.slot_s, envs[0], ch.att_env[0])
+    assert np.all(np.diff(rho) > 0) and rho[0] == pytest.approx(1.0, abs=0.02)
+    assert np.all(_burst_ramp(prof, 1.0, 0.01, envs[0], ch.att_env[0]) == 1.0)
+
+
+def test_refuses_above_the_measured_utilisation_threshold():
+    from foreco.channel.ieee80211 import MAX_UTILISATION
+
+    sol = ieee80211_model(n_stations=25, p_if=0.9, t_if_slots=111, allow_overload=True)
+    assert MAX_UTILISATION < sol.utilisation < 1.0
+    with pytest.raises(CapacityError, match=r"utilisation 0\.\d+ is above 0\.75.*allow_overload"):
+        ieee80211_model(n_stations=25, p_if=0.9, t_if_slots=111)
+    assert ieee80211_model(n_stations=20, p_if=0.9, t_if_slots=111).utilisation < 0.75

@@ -44,3 +44,14 @@ def test_invalid_overrides(changes, match):
 def test_unknown_profile_lists_the_valid_ones():
     with pytest.raises(ConfigError, match="802.11g"):
         get_profile("802.11ax")
+
+
+def test_signal_extension_is_an_option_in_ts_and_tc_not_in_the_data():
+    # 802.11g: data 44 + 6 us and ACK 28 + 6 us busy (IEEE 802.11-2020 cl. 18 aSignalExtension)
+    assert IEEE80211G.signal_extension_s == 0.0              # off until the figures are redone
+    erp = IEEE80211G.replace(signal_extension_s=6e-6)
+    assert erp.data_s == pytest.approx(44e-6) == IEEE80211G.data_s   # what the interferer hits
+    assert erp.success_s - IEEE80211G.success_s == pytest.approx(12e-6)
+    assert erp.collision_s - IEEE80211G.collision_s == pytest.approx(12e-6)
+    with pytest.raises(ConfigError, match="signal_extension_s"):
+        IEEE80211G.replace(signal_extension_s=-1e-6)

@@ -254,7 +254,10 @@ def test_from_model_duck_typing_and_shared_default():
     np.testing.assert_array_equal(got.a, mix.a)
     np.testing.assert_array_equal(got.mean_delay_s, mix.mean_delay_s)
     assert got.loss_service_s == mix.loss_service_s
-    d1 = command_delays(model, 200, PERIOD, 4, 0.0, np.random.default_rng(1), shared_queue=True)
+    # a duck-typed model with only the mixture's fields: the hyper-exponential law by name
+    # (the default law, "exact", needs the model's profile and decrement duration)
+    d1 = command_delays(model, 200, PERIOD, 4, 0.0, np.random.default_rng(1), shared_queue=True,
+                        service="hexp")
     d2 = command_delays(mix, 200, PERIOD, 4, 0.0, np.random.default_rng(1), shared_queue=True,
                         n_stations=3)
     np.testing.assert_array_equal(d1, d2)

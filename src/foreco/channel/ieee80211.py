@@ -32,18 +32,20 @@ The fixed point is solved with :func:`scipy.optimize.brentq` (one environment) a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from numbers import Integral, Real
 
 import numpy as np
 
-from foreco.channel.ieee80211_chain import (_Chain, _Env, _Grid, _backlogged_tau, _chain,
-                                           _chain_closed, _env, _grid)
+from foreco.channel.ieee80211_chain import (_Chain, _Env, _Grid, _backlogged_tau,
+                                           _burst_ramp, _chain, _chain_closed, _env, _grid)
 from foreco.channel.profiles import PhyProfile, get_profile
 from foreco.errors import ConfigError, ForecoError
 
 __all__ = [
+    "MAX_UTILISATION",
     "CapacityError",
     "ConvergenceError",
     "Ieee80211Solution",
@@ -57,7 +59,16 @@ class ConvergenceError(ForecoError, RuntimeError):
 
 
 class CapacityError(ConfigError):
-    """The offered load exceeds what a station can serve (utilisation >= 1)."""
+    """The offered load is beyond what the model describes: utilisation above
+    :data:`MAX_UTILISATION` (queues grow; the model no longer holds), or >= 1."""
+
+
+#: Utilisation (``lambda E[S]``) above which the model is refused without ``allow_overload``.
+#: Measured against the Monte Carlo (docs/channel_model.md, "Near capacity"): at 0.66 the
+#: mean service time is within 4 % and a_0 within 7 %; at 0.87 the model's mean service is
+#: 13 % long, its a_0 is 0.088 against 0.143 and the queueing delay is 1.6 times the service
+#: time (queues couple successive frames, which the model leaves out).
+MAX_UTILISATION = 0.75
 
 
 # -- validation -------------------------------------------------------------------------------
@@ -298,11 +309,15 @@ class _Problem:
     t_if_slots: int
     rate: float       # offered frames per second per station
     grid: _Grid
+    ramp: "tuple[float, ...] | None" = None   # per-stage active-burst rate (_burst_ramp)
 
     def chain(self, envs: tuple[_Env, _Env]) -> _Chain:
         if self.p_if <= 0.0 or self.p_if >= 1.0:
             return _chain_closed(self.prof, self.p_if, envs)
-        return _chain(self.prof, self.p_if, self.grid, envs)
+        active = None
+        if self.ramp is not None:
+            active = [_env(envs[0].tau * x, self.n, self.prof) for x in self.ramp]
+        return _chain(self.prof, self.p_if, self.grid, envs, active)
 
     def served_rate(self, ch: _Chain) -> float:
         """Frames per second a station gets through: the offered rate, or 1 / E[S]."""
@@ -387,7 +402,8 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
                     p_if: float = 0.0, t_if_slots: int = 1, load: float = 1.0,
                     period_s: float = 0.02, *, t_if_s: float | None = None,
                     tol: float = 1e-12, max_iter: int = 200,
-                    allow_overload: bool = False) -> Ieee80211Solution:
+                    allow_overload: bool = False,
+                    burst_ramp: bool = False) -> Ieee80211Solution:
     """Solve the 802.11 DCF model with periodic traffic and an on-off interferer.
 
     Each of ``n_stations`` stations sends ``load`` frames per ``period_s`` (50 Hz by default)
@@ -419,6 +435,12 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     allow_overload : bool
         If the offered load exceeds what a station can serve, return the saturated solution
         (``saturated=True``, stations always hold a frame) instead of raising.
+    burst_ramp : bool
+        Let a frame's later backoff stages inside an active burst see the others' retries
+        pile up (the rate at the burst age where that stage runs, not the burst average;
+        docs/channel_model.md, "The others' retries pile up in a burst"). ``False`` (the
+        default until the documented figures are regenerated with it, issue 15) gives the plain
+        mean field (it overestimates the loss with many stations).
 
     Returns
     -------
@@ -429,8 +451,8 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     ConfigError
         A parameter is out of range; the message names it.
     CapacityError
-        The offered load exceeds what a station can serve (utilisation >= 1), unless
-        ``allow_overload``.
+        The utilisation exceeds :data:`MAX_UTILISATION` (0.75, where the model stops
+        holding) or 1 (the station cannot keep up), unless ``allow_overload``.
     ConvergenceError
         The fixed point did not converge.
     """
@@ -450,9 +472,18 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     iters = _check_int(max_iter, "max_iter", 1)
     if not isinstance(allow_overload, bool):
         raise ConfigError(f"'allow_overload' must be a bool, got {allow_overload!r}")
+    if not isinstance(burst_ramp, bool):
+        raise ConfigError(f"'burst_ramp' must be a bool, got {burst_ramp!r}")
 
     pb = _Problem(prof, n, pif, slots, ld / period, _grid(prof, slots))
     taus, evals, res = _solve(pb, tol_, iters)
+    if burst_ramp and 0.0 < pif < 1.0:
+        # the ramp from the mean-field solution, then the fixed point again with it
+        _, ch0, envs0 = pb.update(taus)
+        rho = _burst_ramp(prof, pif, slots * prof.slot_s, envs0[0], ch0.att_env[0])
+        pb = dataclasses.replace(pb, ramp=tuple(float(x) for x in rho))
+        taus, more, res = _solve(pb, tol_, iters)
+        evals += more
     _, ch, envs = pb.update(taus)
     service = ch.service_s(prof)
     util = pb.rate * service
@@ -463,6 +494,15 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
             f"on average (n_stations={n}, p_if={pif:g}, t_if_slots={slots}), a utilisation of "
             f"{util:.3g} >= 1; lower them, or pass allow_overload=True for the saturated "
             f"solution")
+    if util > MAX_UTILISATION and not allow_overload:
+        raise CapacityError(
+            f"utilisation {util:.3g} is above {MAX_UTILISATION:g}, where the model stops "
+            f"holding (measured against the Monte Carlo: queues couple successive frames, "
+            f"the model's mean service runs 13 % long and its a_0 40 % short at 0.87; "
+            f"docs/channel_model.md, 'Near capacity'): each station offers {pb.rate:g} "
+            f"frames/s and needs {service * 1e3:.4g} ms per frame (n_stations={n}, "
+            f"p_if={pif:g}, t_if_slots={slots}); lower them, or pass allow_overload=True "
+            f"to get the model's numbers anyway")
     return _solution(pb, taus, ch, envs, evals, res, ld, period, service, util)
 
 
@@ -495,7 +535,7 @@ def _solution(pb: _Problem, taus: tuple[float, float], ch: _Chain, envs: tuple[_
     share = np.array([pb.p_if, 1.0 - pb.p_if])
     boundary_rate = float(sum(s / env.sigma_sys_s for s, env in zip(share, envs)))
     tau = pb.served_rate(ch) * attempts / boundary_rate
-    p_coll = float(np.dot(ch.att_env.sum(axis=1), [envs[0].p_tr, envs[1].p_tr]) / attempts)
+    p_coll = float(ch.collided.sum() / attempts)
     by_attempt = np.where(ch.reach > tiny, 1.0 - ch.success / np.maximum(ch.reach, tiny),
                           1.0 if pb.p_if >= 1.0 else envs[1].p_tr)
     backlog = min(1.0, tau * (dec + attempts) / attempts)

@@ -210,6 +210,7 @@ class _Chain:
     dec_env: np.ndarray        # (2,) mean backoff decrements spent in active / inactive windows
     loss: float                # P(dropped)
     loss_t: float              # E[boundary time of the last attempt ; dropped]
+    collided: "np.ndarray | None" = None   # (R,) P(attempt k happens and collides)
 
     def service_s(self, prof: PhyProfile) -> float:
         """Mean MAC service time of a frame."""
@@ -246,34 +247,40 @@ def _chain_closed(prof: PhyProfile, p_if: float, envs: tuple[_Env, _Env]) -> _Ch
     interfered = reach.copy() if e == 0 else np.zeros(r)
     loss = float(fail ** r)
     return _Chain(reach, success, success * boundary, interfered, att_env, dec_env, loss,
-                  loss * boundary[-1])
+                  loss * boundary[-1], reach * env.p_tr)
 
 
-def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env]) -> _Chain:
+def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env],
+           active: "list[_Env] | None" = None) -> _Chain:
     """Follow one frame's attempts on the phase grid (0 < p_if < 1).
 
     State between attempts: joint masses ``mu_A[v]``, ``mu_I[v]`` of "every attempt so far
     failed and the last data ended at phase bin v of a window that is active / inactive", and
     their time moments (mass times the elapsed time at the last attempt's slot boundary). An
     attempt that starts in that window inherits its state; every later window is fresh.
+
+    ``active[k]``: the contention that the backoff and attempt of stage k see inside an active
+    burst (:func:`_burst_ramp`); ``envs[0]`` at every stage when not given.
     """
     r, m = prof.retry_limit, grid.bins
     P, Q = p_if, 1.0 - p_if
+    act = list(active) if active is not None else [envs[0]] * r
     pc = (envs[0].p_tr, envs[1].p_tr)
-    bumps = (_bumps(prof, envs[0]), _bumps(prof, envs[1]))
+    bumps_a = np.array([_bumps(prof, act[k])[k] for k in range(r)])
+    bumps = (bumps_a, _bumps(prof, envs[1]))
     idx = np.arange(m)
     offsets = [(grid.data_bins, 1.0 - grid.data_frac), (grid.data_bins + 1, grid.data_frac)]
     windows = [prof.window(k) for k in range(r)]
 
     out = _Chain(np.zeros(r), np.zeros(r), np.zeros(r), np.zeros(r), np.zeros((2, r)),
-                 np.zeros(2), 0.0, 0.0)
+                 np.zeros(2), 0.0, 0.0, np.zeros(r))
     # attempt 0 starts at a uniform phase of a fresh window; its wait and stage-0 backoff run
     # in the environment of that window
     fresh_mu, fresh_nu = np.full(m, 1.0 / m), np.zeros(m)
     same = [np.zeros(m), np.zeros(m)]     # starts in the last window, which was active / not
     same_t = [np.zeros(m), np.zeros(m)]
     half0 = (windows[0] - 1) / 2
-    t0 = [env.wait_s + half0 * env.sigma_s for env in envs]
+    t0 = [env.wait_s + half0 * env.sigma_s for env in (act[0], envs[1])]
     out.dec_env[:] = [P * half0, Q * half0]
 
     for k in range(r):
@@ -282,13 +289,14 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env]) 
         succ = succ_t = interf = 0.0
         extra = t0 if k == 0 else (0.0, 0.0)
         bump = (bumps[0][k + 1], bumps[1][k + 1]) if k + 1 < r else (0.0, 0.0)
+        pc_k = (act[k].p_tr, pc[1])
 
         def move(ph: np.ndarray, mass: np.ndarray, time: np.ndarray, to_a: np.ndarray,
                  fail: np.ndarray, e: int) -> None:
             """Failed mass ``mass * fail`` of attempts in environment e moves on: to an active
             last window with ``mass * to_a``, to an inactive one with the rest."""
             to_i = fail - to_a
-            col = mass * (pc[e] * bump[e])     # collided attempts wait for their partners
+            col = mass * (pc_k[e] * bump[e])   # collided attempts wait for their partners
             new[0][:] += np.bincount(ph, mass * to_a, minlength=m)
             new[1][:] += np.bincount(ph, mass * to_i, minlength=m)
             new_t[0][:] += np.bincount(ph, time * to_a + col * to_a, minlength=m)
@@ -334,6 +342,7 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env]) 
         att = (P * fresh_mu.sum() + same[0].sum(), Q * fresh_mu.sum() + same[1].sum())
         out.reach[k] = att[0] + att[1]
         out.att_env[:, k] = att
+        out.collided[k] = att[0] * act[k].p_tr + att[1] * pc[1]
         out.success[k] = succ
         out.success_t[k] = succ_t
         out.interfered[k] = interf
@@ -345,9 +354,67 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env]) 
         half = (windows[k + 1] - 1) / 2
         out.dec_env += (half * new[0].sum(), half * new[1].sum())
         sa, fa, sa_t, fa_t = _advance(new[0], new_t[0], _gap(prof, grid, windows[k + 1],
-                                                             envs[0]))
+                                                             act[k + 1]))
         si, fi, si_t, fi_t = _advance(new[1], new_t[1], _gap(prof, grid, windows[k + 1],
                                                              envs[1]))
         same, same_t = [sa, si], [sa_t, si_t]
         fresh_mu, fresh_nu = fa + fi, fa_t + fi_t
     return out
+
+
+# -- the others' retries pile up during an active burst ----------------------------------------
+_RAMP_GRID = 4096
+
+
+def _burst_ramp(prof: PhyProfile, p_if: float, window_s: float, env_a: _Env,
+                att_active: np.ndarray) -> np.ndarray:
+    """Attempt rate of the others that a tagged frame's stage-k backoff sees inside an active
+    burst, relative to the burst average ``tau_active`` of the mean field.
+
+    A burst is a run of consecutive active windows: its length is ``g * window_s`` with ``g``
+    geometric (``P(g > j) = p_if^j``), so a random active instant has burst age ``S`` of
+    density ``f(s) ∝ p_if^floor(s / window_s)``. Every frame that becomes head-of-line during
+    the burst fails and retries; with the mean attempt epochs of such a frame (``t_k``, its
+    stage-k backoff running over ``[e_k, t_k)``) it has made ``A(u) = #{k : t_k <= u}``
+    attempts by age u, so the others' attempt rate at burst age s is ``(n - 1) lambda A(s)``:
+    it ramps up from the quiet start of the burst. The mean field uses its average
+    ``E_f[A(S)]``. A tagged frame that has been failing in the burst since it arrived is in
+    its stage-k backoff at burst ages weighted by ``f(s) (min(s, t_k) - min(s, e_k))``, later
+    in the burst than average, and sees ``E_w[A(S)]``. The share ``pi_k`` of the stage-k
+    attempts in active windows that are such frames is ``p_if E_f[min(S, t_k) - min(S, e_k)]``
+    over the stage-k backoff population in active time, ``att_active[k] (t_k - e_k)``; the
+    others (frames that failed earlier bursts or collided) see the average. Returns
+    ``rho_k = pi_k E_w[A] / E_f[A] + 1 - pi_k``, shape (retry_limit,).
+    """
+    r = prof.retry_limit
+    rho = np.ones(r)
+    if not 0.0 < p_if < 1.0:
+        return rho
+    windows = np.array([prof.window(k) for k in range(r)], dtype=float)
+    back = (windows - 1) / 2 * env_a.sigma_s
+    back[0] += env_a.wait_s
+    e = np.zeros(r)
+    t = np.zeros(r)
+    for k in range(r):
+        e[k] = 0.0 if k == 0 else t[k - 1] + prof.collision_s
+        t[k] = e[k] + back[k]
+    top = float(t[-1])
+    s = (np.arange(_RAMP_GRID) + 0.5) * (top / _RAMP_GRID)
+    ds = top / _RAMP_GRID
+    f = p_if ** np.floor(s / window_s)
+    g0 = math.floor(top / window_s)          # f beyond ``top``, where A = r: its integral
+    tail = ((g0 + 1) * window_s - top) * p_if ** g0 + window_s * p_if ** (g0 + 1) / (1 - p_if)
+    a = np.searchsorted(t, s, side="right").astype(float)
+    mass = f.sum() * ds + tail
+    mean_a = (np.dot(a, f) * ds + r * tail) / mass
+    if mean_a <= 0.0:
+        return rho
+    for k in range(r):
+        g = np.minimum(s, t[k]) - np.minimum(s, e[k])
+        gw = float(np.dot(g, f) * ds + (t[k] - e[k]) * tail)
+        if gw <= 0.0 or att_active[k] <= 0.0:
+            continue
+        seen = (np.dot(a * g, f) * ds + r * (t[k] - e[k]) * tail) / gw
+        share = min(1.0, p_if * (gw / mass) / (att_active[k] * (t[k] - e[k])))
+        rho[k] = share * seen / mean_a + 1.0 - share
+    return rho

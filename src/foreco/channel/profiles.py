@@ -7,8 +7,17 @@ HT mixed-format preamble: 36 us for one spatial stream (11n). MAC header 34 byte
 2 QoS control + 4 HT control + 4 FCS), ACK frame 14 bytes sent at the basic rate (24 Mb/s in 11g, with
 the same legacy preamble). Payload: a command of 6 joints + gripper as float64, sequence
 number and send time, plus UDP/IP/LLC headers: about 100 bytes; override it for your frames.
-Not modelled: the 6 us ERP signal extension of 2.4 GHz OFDM frames (it would add 6 us to
-every data frame and ACK; set ``preamble_s``/``ack_preamble_s`` 6 us higher to include it).
+
+Signal extension: every OFDM frame sent in the 2.4 GHz band (ERP-OFDM, and HT frames at
+2.4 GHz) is followed by ``aSignalExtension`` = 6 us of no transmission, during which the medium
+stays busy (IEEE 802.11-2020 clause 18, ERP: aSignalExtension in the ERP characteristics;
+clause 19, HT: aSignalExtension 6 us in the 2.4 GHz band, 0 us at 5 GHz). It is
+``signal_extension_s`` (6 us for both profiles here, both 2.4 GHz; 0 for a 5 GHz profile), added
+once after the data frame and once after the ACK in ``T_s`` and ``T_c`` (data 50 us, ACK 34 us
+busy for 802.11g, as ns-3 gives); it is not part of ``data_s``, the signal that the interferer
+can destroy. **The built-in profiles still default to 0** (``profile.replace(signal_extension_s=
+6e-6)`` turns it on): every documented sweep and channel figure was made without it, and the
+default changes together with their regeneration (issue 15), not before.
 """
 
 from __future__ import annotations
@@ -41,6 +50,10 @@ class PhyProfile:
     data_rate_bps, basic_rate_bps : float
         Rate of data frames and of the ACK.
     mac_header_bytes, payload_bytes, ack_bytes : int
+    signal_extension_s : float
+        Silent time after every data frame and ACK during which the medium is busy (the
+        2.4 GHz OFDM signal extension, 6 us; 0 at 5 GHz). Counts in ``T_s``/``T_c``, not in
+        ``data_s``.
     """
 
     name: str
@@ -57,6 +70,7 @@ class PhyProfile:
     mac_header_bytes: int = 34
     payload_bytes: int = 100
     ack_bytes: int = 14
+    signal_extension_s: float = 0.0   # 6e-6 is the standard's 2.4 GHz value: see the note above
 
     def __post_init__(self) -> None:
         for name in ("slot_s", "sifs_s", "difs_s", "preamble_s", "ack_preamble_s",
@@ -71,6 +85,11 @@ class PhyProfile:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"profile {self.name!r}: '{name}' must be an int >= 1, "
                                   f"got {value!r}")
+        ext = self.signal_extension_s
+        if isinstance(ext, bool) or not isinstance(ext, (int, float)) or not math.isfinite(ext) \
+                or ext < 0:
+            raise ConfigError(f"profile {self.name!r}: 'signal_extension_s' must be a number "
+                              f">= 0, got {ext!r}")
         if self.cw_max < self.cw_min:
             raise ConfigError(f"profile {self.name!r}: 'cw_max' ({self.cw_max}) must be >= "
                               f"'cw_min' ({self.cw_min})")
@@ -89,13 +108,16 @@ class PhyProfile:
 
     @property
     def success_s(self) -> float:
-        """T_s: medium busy time of a successful exchange (DIFS + data + SIFS + ACK)."""
-        return self.difs_s + self.data_s + self.sifs_s + self.ack_s
+        """T_s: medium busy time of a successful exchange (DIFS + data + ext + SIFS + ACK +
+        ext, ext the signal extension)."""
+        return (self.difs_s + self.data_s + self.sifs_s + self.ack_s
+                + 2 * self.signal_extension_s)
 
     @property
     def collision_s(self) -> float:
         """T_c: medium busy time of a failed exchange (the sender waits the ACK's time)."""
-        return self.difs_s + self.data_s + self.sifs_s + self.ack_s
+        return (self.difs_s + self.data_s + self.sifs_s + self.ack_s
+                + 2 * self.signal_extension_s)
 
     def window(self, stage: int) -> int:
         """Contention window W_k (number of backoff values) of stage k."""
@@ -119,7 +141,7 @@ def _ofdm_payload_s(n_bytes: int, rate_bps: float) -> float:
     return _OFDM_SYMBOL_S * math.ceil((_SERVICE_TAIL_BITS + 8 * n_bytes) / bits_per_symbol - 1e-9)
 
 
-#: 802.11g (ERP-OFDM), 54 Mb/s data, 24 Mb/s ACK, legacy 20 us preamble.
+#: 802.11g (ERP-OFDM), 54 Mb/s data, 24 Mb/s ACK, legacy 20 us preamble, 6 us signal extension.
 IEEE80211G = PhyProfile(name="802.11g")
 #: 802.11n (HT mixed format, 1 spatial stream, 20 MHz, MCS 7 long GI: 65 Mb/s), 36 us preamble;
 #: the ACK goes in legacy format at 24 Mb/s.

@@ -1,12 +1,22 @@
-"""The access-point queue: per-command delays from an 802.11 service mixture.
+"""The access-point queue: per-command delays from the 802.11 model's service law.
 
 Commands of one robot arrive at the access point (AP) every ``period_s`` (Omega) and wait in a
-FIFO with one server, the AP's MAC. A command's service time is hyperexponential: with
-probability ``a[j]`` the frame is delivered after exactly ``j`` retransmissions and its service
-is exponential with mean ``E_j``; with probability ``a[-1]`` the retry limit is exceeded, the
-frame is dropped, and the MAC still spent an exponential time of mean ``loss_service_s`` on it.
-This is the G/HEXP/1/Q system of the FoReCo paper (D/HEXP/1/Q here: the arrivals are
-deterministic).
+FIFO with one server, the AP's MAC. Two service laws (``service=``, :func:`service_law`):
+
+``"exact"`` (:class:`ExactService`; an option until the documented figures are regenerated
+with it, issue 15)
+    The service a frame can have: delivered after j retransmissions, ``T_s + j T_c`` plus the
+    backoff counters it drew (``c_k ~ U{0..W_k - 1}`` per stage) times the model's decrement
+    duration; dropped, ``R T_c`` plus every stage's counters. Sampled by a numba kernel with a
+    bit-identical numpy fallback.
+
+``"hexp"`` (:class:`ServiceMixture`)
+    The paper's hyperexponential: with
+    probability ``a[j]`` the frame is delivered after exactly ``j`` retransmissions and its service
+    is exponential with mean ``E_j``; with probability ``a[-1]`` the retry limit is exceeded, the
+    frame is dropped, and the MAC still spent an exponential time of mean ``loss_service_s`` on it.
+    This is the G/HEXP/1/Q system of the FoReCo paper (D/HEXP/1/Q here: the arrivals are
+    deterministic).
 
 What ``Q`` (``queue_size``) counts
     Q is the most commands **in the system**, the one in service included (Kendall's K).
@@ -37,7 +47,9 @@ from foreco.channel.losses import _check_count, _check_rng
 from foreco.errors import ConfigError
 
 __all__ = [
+    "ExactService",
     "ServiceMixture",
+    "service_law",
     "sample_service",
     "queue_delays",
     "command_delays",
@@ -153,28 +165,35 @@ class ServiceMixture:
         return float(self.a[:-1] @ self.mean_delay_s / delivered)
 
 
-def sample_service(mixture: ServiceMixture | Any, n: int,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Draw n hyperexponential service times.
+def sample_service(mixture: ServiceMixture | Any, n: int, rng: np.random.Generator, *,
+                   service: str | None = None,
+                   engine: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """Draw n MAC service times.
 
     Parameters
     ----------
-    mixture : ServiceMixture or any object with ``a``, ``mean_delay_s``, ``loss_service_s``
+    mixture : 802.11 model result, ExactService or ServiceMixture
+        (any object with ``a``, ``mean_delay_s``, ``loss_service_s`` for ``"hexp"``).
     n : int
     rng : numpy.random.Generator
+    service : {"exact", "hexp"}, optional
+        The law (:func:`service_law`); None: the law object given, else :data:`DEFAULT_SERVICE`.
+    engine : {"auto", "numba", "python"}
+        Of the exact sampler (both give identical results from the same draws).
 
     Returns
     -------
     service_s : ndarray of shape (n,)
-        Branch j (probability ``a[j]``) is exponential with mean ``E_j``; the loss branch has
-        mean ``loss_service_s``.
+        ``"exact"``: ``T_s + j T_c`` plus the drawn backoff counters times the decrement
+        duration (:class:`ExactService`). ``"hexp"``: branch j (probability ``a[j]``) is
+        exponential with mean ``E_j``, the loss branch has mean ``loss_service_s``.
     lost : ndarray of bool, shape (n,)
         True where the loss branch was drawn (retry limit exceeded).
     """
-    mix = ServiceMixture.from_model(mixture)
+    law = service_law(mixture, service)
     n = _check_count(n, "n")
     rng = _check_rng(rng)
-    return _sample_service(mix, n, rng)
+    return _sample_law(law, n, rng, _resolve_engine(engine))
 
 
 def _sample_service(mix: ServiceMixture, n: int,
@@ -183,6 +202,265 @@ def _sample_service(mix: ServiceMixture, n: int,
     branch = np.searchsorted(cdf, rng.random(n), side="right")  # 0 .. m, m = loss
     service = rng.standard_exponential(n) * mix.branch_means_s[branch]
     return service, branch == mix.a.size - 1
+
+
+# --------------------------------------------------------------------------- exact service law
+_SERVICES = ("exact", "hexp")
+#: the law a model result gets when none is named. Still the paper's hyper-exponential: every
+#: documented sweep and report was made with it, and the default becomes "exact" when they are
+#: regenerated (issue 15; docs/queue.md compares the two)
+DEFAULT_SERVICE = "hexp"
+
+
+@dataclass(frozen=True, eq=False)  # array fields: compare the arrays, not the objects
+class ExactService:
+    """The service time a frame can actually have under the 802.11 model's backoff law.
+
+    A frame is delivered after exactly ``j`` retransmissions with probability ``a[j]``
+    (j < R, R = the retry limit = attempts per frame) and dropped with probability ``a[R]``.
+    Its stage-k backoff counter is ``c_k ~ U{0 .. W_k - 1}`` and every decrement of stage k
+    lasts ``sigma_k = decrement_s[k]`` (the model's mean wall-clock duration of one backoff
+    decrement), so
+
+    * delivered after j retransmissions: ``T_s + j T_c + sum_{k<=j} sigma_k c_k``;
+    * dropped (all R attempts failed): ``R T_c + sum_{k<R} sigma_k c_k``, the time the
+      frame held the MAC.
+
+    No branch can exceed its backoff windows: a delivered frame's service lies in
+    ``[T_s, T_s + j T_c + sum_{k<=j} sigma_k (W_k - 1)]``.
+
+    Attributes
+    ----------
+    a : ndarray of shape (R + 1,)
+        Branch probabilities, the loss last (non-negative, sum 1 within 1e-6; renormalised).
+    windows : ndarray of int, shape (R,)
+        ``W_k``: backoff values of stage k (>= 1).
+    success_s, collision_s : float
+        ``T_s`` and ``T_c`` (> 0).
+    decrement_s : ndarray of shape (R,)
+        ``sigma_k``: duration of one backoff decrement of stage k (>= 0); a number is the
+        same for every stage.
+    """
+
+    a: np.ndarray
+    windows: np.ndarray
+    success_s: float
+    collision_s: float
+    decrement_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        a = _float_vector(self.a, "a")
+        if a.size < 2:
+            raise ConfigError(f"'a' needs at least 2 entries (delivered ..., lost), got {a!r}")
+        if np.any(a < 0.0):
+            raise ConfigError(f"'a' must be non-negative, got {a!r}")
+        if abs(a.sum() - 1.0) > _SUM_TOL:
+            raise ConfigError(f"'a' must sum to 1, got sum {a.sum()!r} for a={a!r}")
+        w = _float_vector(self.windows, "windows")
+        if w.shape != (a.size - 1,):
+            raise ConfigError(f"'windows' must have len(a) - 1 = {a.size - 1} entries, "
+                              f"got {w.size}")
+        if np.any(w < 1.0) or np.any(w != np.round(w)):
+            raise ConfigError(f"'windows' must be integers >= 1, got {w!r}")
+        ts = _positive_float(self.success_s, "success_s")
+        tc = _positive_float(self.collision_s, "collision_s")
+        sigma = np.array(self.decrement_s, dtype=float) if np.ndim(self.decrement_s) else \
+            np.full(w.size, _positive_float(self.decrement_s, "decrement_s", allow_zero=True))
+        sigma = _float_vector(sigma, "decrement_s")
+        if sigma.shape != w.shape or np.any(sigma < 0.0):
+            raise ConfigError(f"'decrement_s' must be a number >= 0 or {w.size} of them "
+                              f"(one per stage), got {self.decrement_s!r}")
+        a = a / a.sum()
+        w = w.astype(np.int64)
+        for x in (a, w, sigma):
+            x.setflags(write=False)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "windows", w)
+        object.__setattr__(self, "success_s", ts)
+        object.__setattr__(self, "collision_s", tc)
+        object.__setattr__(self, "decrement_s", sigma)
+
+    @classmethod
+    def from_model(cls, model: Any) -> ExactService:
+        """The law of an 802.11 model result (duck-typed): ``a``, the windows, ``T_s``, ``T_c``
+        of ``model.profile`` and the decrement duration: ``model.sigma_by_stage_s`` (one per
+        backoff stage) where the model has it, else ``model.sigma_avg_s`` (the mean
+        wall-clock duration of one decrement over a frame's decrements) for every stage."""
+        if isinstance(model, cls):
+            return model
+        for field in ("a", "profile", "sigma_avg_s"):
+            if not hasattr(model, field):
+                raise ConfigError(
+                    f"'model' must have attribute {field!r} (a, profile, sigma_avg_s) for "
+                    f"service='exact', got {type(model).__name__}")
+        prof = model.profile
+        a = np.asarray(model.a, dtype=float)
+        sigma = getattr(model, "sigma_by_stage_s", None)
+        return cls(a=a, windows=[prof.window(k) for k in range(a.size - 1)],
+                   success_s=prof.success_s, collision_s=prof.collision_s,
+                   decrement_s=model.sigma_avg_s if sigma is None else sigma)
+
+    @property
+    def retry_limit(self) -> int:
+        """R: attempts per frame (``len(a) - 1``)."""
+        return int(self.a.size - 1)
+
+    @property
+    def loss_probability(self) -> float:
+        """``a[-1]``: probability that the retry limit is exceeded."""
+        return float(self.a[-1])
+
+    def _branch(self, backoff: np.ndarray) -> np.ndarray:
+        r = self.retry_limit
+        cum = np.cumsum(backoff * self.decrement_s)
+        delivered = self.success_s + np.arange(r) * self.collision_s + cum
+        return np.append(delivered, r * self.collision_s + cum[-1])
+
+    @property
+    def branch_means_s(self) -> np.ndarray:
+        """ndarray (R + 1,): mean service of each branch, ``T_s + j T_c + sum_{k<=j} sigma_k
+        (W_k - 1) / 2``, the loss branch ``R T_c + sum_k sigma_k (W_k - 1) / 2`` last."""
+        return self._branch((self.windows - 1) / 2.0)
+
+    @property
+    def branch_max_s(self) -> np.ndarray:
+        """ndarray (R + 1,): the longest service of each branch (every counter at W_k - 1)."""
+        return self._branch((self.windows - 1).astype(float))
+
+    @property
+    def max_service_s(self) -> float:
+        """No frame's service exceeds ``T_s + R T_c + sum_k sigma_k (W_k - 1)``."""
+        return float(self.success_s + self.branch_max_s[-1])
+
+    @property
+    def mean_service_s(self) -> float:
+        """Mean MAC time per frame, lost ones included: ``sum_j a_j mean_j``."""
+        return float(self.a @ self.branch_means_s)
+
+    @property
+    def mean_delivered_service_s(self) -> float:
+        """Mean service of delivered frames (nan if none)."""
+        delivered = 1.0 - self.loss_probability
+        if delivered <= 0.0:
+            return float("nan")
+        return float(self.a[:-1] @ self.branch_means_s[:-1] / delivered)
+
+
+def service_law(model: Any, service: str | None = None) -> ServiceMixture | ExactService:
+    """The service law of ``model`` that the AP queue samples.
+
+    Parameters
+    ----------
+    model : 802.11 model result, :class:`ExactService` or :class:`ServiceMixture`
+    service : {"exact", "hexp"}, optional
+        ``"exact"``: :class:`ExactService` (the backoff counters a frame draws; needs
+        ``model.profile`` and ``model.sigma_avg_s``). ``"hexp"``: the paper's
+        hyper-exponential :class:`ServiceMixture` (G/HEXP/1/Q). None (default): a law object
+        given as ``model`` is used as it is, any other model gets :data:`DEFAULT_SERVICE`
+        (``"hexp"`` for now).
+    """
+    if service is not None and service not in _SERVICES:
+        raise ConfigError(f"'service' must be one of {_SERVICES}, got {service!r}")
+    if service is None:
+        if isinstance(model, (ServiceMixture, ExactService)):
+            return model
+        service = DEFAULT_SERVICE
+    if service == "exact":
+        if isinstance(model, ServiceMixture):
+            raise ConfigError("'service' is 'exact' but the model is a ServiceMixture (the "
+                              "hyper-exponential law has no backoff windows); pass the 802.11 "
+                              "model result, an ExactService, or service='hexp'")
+        return ExactService.from_model(model)
+    if isinstance(model, ExactService):
+        raise ConfigError("'service' is 'hexp' but the model is an ExactService; pass the "
+                          "802.11 model result or a ServiceMixture")
+    return ServiceMixture.from_model(model)
+
+
+def _exact_kernel(branch, u, windows, success_s, collision_s, decrement_s,
+                  service, lost):  # noqa: ANN001
+    """Sum the drawn backoff counters of each frame; one source for numba and for Python.
+
+    ``u`` holds, frame after frame, one uniform per stage the frame went through
+    (``min(branch + 1, R)``); the counter of stage k is ``floor(u * W_k)``, uniform on
+    ``0 .. W_k - 1``. The backoff ``sum_k sigma_k c_k`` is accumulated stage by stage from
+    0.0, so the numpy fallback (:func:`_exact_numpy`) does the same floating-point operations
+    in the same order.
+    """
+    r = len(windows)
+    pos = 0
+    for i in range(len(branch)):
+        b = branch[i]
+        stages = b + 1 if b < r else r
+        backoff = 0.0
+        for k in range(stages):
+            backoff += decrement_s[k] * np.floor(u[pos] * windows[k])
+            pos += 1
+        if b < r:
+            service[i] = (success_s + b * collision_s) + backoff
+            lost[i] = False
+        else:
+            service[i] = r * collision_s + backoff
+            lost[i] = True
+
+
+_NUMBA_EXACT: Any = None
+
+
+def _numba_exact() -> Any:
+    global _NUMBA_EXACT
+    if _NUMBA_EXACT is None:
+        import numba  # lazy: `import foreco` must not import numba
+
+        _NUMBA_EXACT = numba.njit(cache=True, nogil=True)(_exact_kernel)
+    return _NUMBA_EXACT
+
+
+def _exact_numpy(branch: np.ndarray, u: np.ndarray, windows: np.ndarray, success_s: float,
+                 collision_s: float, decrement_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_exact_kernel` vectorised (the fallback without numba; identical results)."""
+    r = windows.size
+    stages = np.minimum(branch + 1, r)
+    starts = np.cumsum(stages) - stages
+    backoff = np.zeros(branch.size)
+    for k in range(r):   # stage by stage, as the kernel adds them (+ 0.0 past a frame's last)
+        here = stages > k
+        step = np.zeros(branch.size)
+        step[here] = decrement_s[k] * np.floor(u[starts[here] + k] * windows[k])
+        backoff += step
+    lost = branch >= r
+    service = np.where(lost, r * collision_s + backoff,
+                       (success_s + branch * collision_s) + backoff)
+    return service, lost
+
+
+def _exact_draws(law: ExactService, n: int,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The random draws of n exact service times: the branch, then one uniform per stage."""
+    cdf = np.cumsum(law.a[:-1])
+    branch = np.searchsorted(cdf, rng.random(n), side="right").astype(np.int64)  # R = loss
+    total = int(np.minimum(branch + 1, law.retry_limit).sum())
+    return branch, rng.random(total)
+
+
+def _sample_exact(law: ExactService, n: int, rng: np.random.Generator,
+                  engine: str) -> tuple[np.ndarray, np.ndarray]:
+    branch, u = _exact_draws(law, n, rng)
+    windows = law.windows.astype(float)
+    sigma = np.ascontiguousarray(law.decrement_s)
+    if engine == "numba":
+        service = np.empty(n)
+        lost = np.empty(n, dtype=np.bool_)
+        _numba_exact()(branch, u, windows, law.success_s, law.collision_s, sigma, service, lost)
+        return service, lost
+    return _exact_numpy(branch, u, windows, law.success_s, law.collision_s, sigma)
+
+
+def _sample_law(law: ServiceMixture | ExactService, n: int, rng: np.random.Generator,
+                engine: str) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(law, ExactService):
+        return _sample_exact(law, n, rng, engine)
+    return _sample_service(law, n, rng)
 
 
 # --------------------------------------------------------------------------- the recursion
@@ -334,13 +612,12 @@ def _shared_arrivals(n: int, period: float, phases: np.ndarray) -> tuple[np.ndar
 def command_delays(model: Any, n_commands: int, period_s: float, queue_size: int,
                    transport_delay_s: float, rng: np.random.Generator, *,
                    shared_queue: bool = False, n_stations: int | None = None,
-                   engine: str = "auto") -> np.ndarray:
+                   engine: str = "auto", service: str | None = None) -> np.ndarray:
     """Delay of each command of one robot through the AP queue (fast path).
 
     Parameters
     ----------
-    model : object with ``a``, ``mean_delay_s``, ``loss_service_s``
-        An 802.11 model result or a :class:`ServiceMixture`.
+    model : 802.11 model result, :class:`ExactService` or :class:`ServiceMixture`
     n_commands : int
         Commands of the robot, sent at ``k * period_s`` (k = 0 .. n_commands - 1).
     period_s : float
@@ -358,13 +635,16 @@ def command_delays(model: Any, n_commands: int, period_s: float, queue_size: int
     n_stations : int, optional
         Robots sharing the queue; default ``model.n_stations``. Used only if ``shared_queue``.
     engine : {"auto", "numba", "python"}
+    service : {"exact", "hexp"}, optional
+        The service law (:func:`service_law`): ``"exact"`` the
+        backoff counters a frame draws, ``"hexp"`` the paper's hyper-exponential.
 
     Returns
     -------
     ndarray of shape (n_commands,)
         Seconds; ``inf`` = lost (buffer full, or retry limit exceeded).
     """
-    mix = ServiceMixture.from_model(model)
+    law = service_law(model, service)
     n, period, q, transport, stations = _check_common(
         n_commands, period_s, queue_size, transport_delay_s, rng, shared_queue, n_stations,
         model)
@@ -374,8 +654,8 @@ def command_delays(model: Any, n_commands: int, period_s: float, queue_size: int
         arrivals, mine = _shared_arrivals(n, period, phases)
     else:
         arrivals, mine = np.arange(n) * period, slice(None)
-    service, lost = _sample_service(mix, arrivals.size, rng)
-    departures, admitted = _departures(arrivals, service, q, eng)
+    service_s, lost = _sample_law(law, arrivals.size, rng, eng)
+    departures, admitted = _departures(arrivals, service_s, q, eng)
     delays = transport + (departures - arrivals)
     delays[~admitted | lost] = np.inf
     return delays[mine]
@@ -503,37 +783,66 @@ def ciw_queue_delays(arrivals_s: np.ndarray, service_s: np.ndarray,
 
 def ciw_command_delays(model: Any, n_commands: int, period_s: float, queue_size: int,
                        transport_delay_s: float, rng: np.random.Generator, *,
-                       shared_queue: bool = False, n_stations: int | None = None) -> np.ndarray:
-    """Reference for :func:`command_delays`: Ciw's own D/HEXP/1/Q simulation.
+                       shared_queue: bool = False, n_stations: int | None = None,
+                       service: str | None = None) -> np.ndarray:
+    """Reference for :func:`command_delays`: Ciw's own simulation of the AP queue.
 
-    Arrivals are ``ciw.dists.Deterministic(period_s)`` (Ciw's first arrival is at
-    ``period_s``; the dates are shifted back so command k is sent at ``k * period_s``), the
-    service is ``ciw.dists.HyperExponential`` over every branch of the mixture, the loss
-    branch included, so a lost frame holds the server as in the fast path. Ciw's sampler
-    does not say which branch a customer drew, so **only buffer-full drops are ``inf``
-    here**: the result is the reference for the sojourn of admitted commands and the drop
-    fraction (a retry-limit loss is independent of the queue state, so the fast path's loss
-    fraction is ``p_drop + (1 - p_drop) * a_loss``). With ``shared_queue=True`` every robot
-    is a Ciw customer class with its own phase, as in :func:`command_delays`.
-    Ciw is seeded from ``rng``; the global ``random`` state is restored afterwards.
+    ``service`` picks the law as in :func:`command_delays` (:func:`service_law`).
+
+    ``"exact"``: Ciw has no distribution for the backoff law, so the service times are drawn
+    from ``rng`` exactly as :func:`command_delays` draws them (same order: the phases, then
+    the service times) and Ciw gets customer i's own (by id, as in
+    :func:`ciw_queue_delays`); Ciw runs the queue (``Deterministic`` arrivals per robot).
+    A lost frame still holds the server; its command is ``inf`` as in the fast path (Ciw is
+    told which frames drew the loss branch), so with the same seed the two agree command by
+    command (to rounding).
+
+    ``"hexp"`` (the paper's D/HEXP/1/Q): arrivals are ``ciw.dists.Deterministic(period_s)``
+    (Ciw's first arrival is at ``period_s``; the dates are shifted back so command k is sent at
+    ``k * period_s``), the service is ``ciw.dists.HyperExponential`` over every branch of the
+    mixture, the loss branch included, so a lost frame holds the server as in the fast path.
+    Ciw's sampler does not say which branch a customer drew, so **only buffer-full drops are
+    ``inf`` here**: the result is the reference for the sojourn of admitted commands and the
+    drop fraction (a retry-limit loss is independent of the queue state, so the fast path's
+    loss fraction is ``p_drop + (1 - p_drop) * a_loss``). With ``shared_queue=True`` every
+    robot is a Ciw customer class with its own phase, as in :func:`command_delays`. Ciw is
+    seeded from ``rng``; the global ``random`` state is restored afterwards.
 
     Returns
     -------
     ndarray of shape (n_commands,)
-        ``transport_delay_s`` + sojourn; ``inf`` = dropped, buffer full.
+        ``transport_delay_s`` + sojourn; ``inf`` = dropped, buffer full (``"hexp"``), or
+        buffer full or retry limit exceeded (``"exact"``).
     """
-    mix = ServiceMixture.from_model(model)
+    law = service_law(model, service)
     n, period, q, transport, stations = _check_common(
         n_commands, period_s, queue_size, transport_delay_s, rng, shared_queue, n_stations,
         model)
     ciw = _import_ciw()
     cls = _ciw_classes()
+    names = [f"robot {r}" for r in range(stations)]
+    if isinstance(law, ExactService):
+        phases = rng.uniform(0.0, period, stations) if shared_queue else np.zeros(1)
+        total = n * stations
+        service_s, lost = _sample_exact(law, total, rng, _resolve_engine("auto"))
+        arrivals = {name: cls["Stream"](ciw.dists.Deterministic(period), n,
+                                        first=period + float(ph) if shared_queue else None)
+                    for name, ph in zip(names, phases)}
+        by_id = cls["ByCustomer"](service_s.tolist())  # Ciw numbers customers on arrival
+        records = _run_ciw(ciw, arrivals, {name: by_id for name in names}, q, total, seed=0)
+        mine = sorted((r for r in records if r.customer_class == names[0]),
+                      key=lambda r: (r.arrival_date, r.id_number))
+        delays = np.full(n, np.inf)
+        for k, r in enumerate(mine[:n]):
+            if r.record_type == "service" and not lost[r.id_number - 1]:
+                delays[k] = transport + r.waiting_time + r.service_time
+        return delays
+    mix = law
     keep = mix.a > 0.0  # Ciw wants positive rates; zero-probability branches are dropped
     probs = (mix.a[keep] / mix.a[keep].sum()).tolist()  # Python lists: Ciw does `probs + [0]`
     rates = (1.0 / mix.branch_means_s[keep]).tolist()
     phases = rng.uniform(0.0, period, stations) if shared_queue else np.zeros(1)
     seed = int(rng.integers(2**63))
-    names = [f"robot {r}" for r in range(stations)]
     arrivals = {name: cls["Stream"](ciw.dists.Deterministic(period), n,
                                     first=period + float(ph) if shared_queue else None)
                 for name, ph in zip(names, phases)}

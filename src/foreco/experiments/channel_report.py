@@ -35,6 +35,8 @@ class ChannelScenario:
     seed: int = 0
     #: offered load above capacity: the saturated solution instead of a CapacityError
     allow_overload: bool = False
+    #: the AP's service-time law: "exact" (backoff counters drawn) or "hexp" (the paper's)
+    service: str = "hexp"
 
     def __post_init__(self) -> None:
         for name in ("t_if_s", "period_s"):
@@ -46,6 +48,8 @@ class ChannelScenario:
                 or not (math.isfinite(float(self.deadline_s)) and self.deadline_s >= 0)):
             raise ConfigError(f"'deadline_s' must be a finite number >= 0 or unset, got "
                               f"{self.deadline_s!r}")
+        if self.service not in ("exact", "hexp"):
+            raise ConfigError(f"'service' must be 'exact' or 'hexp', got {self.service!r}")
         if not isinstance(self.n_commands, int) or self.n_commands < 1:
             raise ConfigError(f"'n_commands' must be an int >= 1, got {self.n_commands!r}")
 
@@ -72,7 +76,7 @@ def analyse_channel(scenario: ChannelScenario) -> dict[str, Any]:
     rng = np.random.default_rng(scenario.seed)
     delays = command_delays(model, scenario.n_commands, scenario.period_s, scenario.queue_size,
                             scenario.transport_delay_s, rng, shared_queue=scenario.shared_queue,
-                            n_stations=scenario.n_stations)
+                            n_stations=scenario.n_stations, service=scenario.service)
     return {"model": model, **delay_statistics(delays, scenario.deadline)}
 
 
@@ -94,7 +98,8 @@ def delay_statistics(delays: np.ndarray, deadline_s: float) -> dict[str, Any]:
 def summary_text(scenario: ChannelScenario, result: dict[str, Any]) -> str:
     """The printed report: the model's table, then the delays of the queue."""
     queue = "shared by all robots" if scenario.shared_queue else "one robot"
-    heading = (f"AP queue (Q = {scenario.queue_size}, {queue}), {scenario.n_commands} commands "
+    heading = (f"AP queue (Q = {scenario.queue_size}, {queue}, service {scenario.service}), "
+               f"{scenario.n_commands} commands "
                f"every {scenario.period_s * 1e3:g} ms, seed {scenario.seed}:")
     return "\n".join([result["model"].to_text(), "", heading,
                       delay_text(result, scenario.deadline)])

@@ -346,7 +346,8 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
     for rep in range(spec.repetitions):
         k = run_index(spec, ci, rep)
         rng = np.random.default_rng(run_seed_sequence(spec, k))
-        delays = command_delays(model, n, period, spec.queue_size, spec.transport_delay_s, rng)
+        delays = command_delays(model, n, period, spec.queue_size, spec.transport_delay_s, rng,
+                                service=spec.service)
         missed = delays > deadline
         longest = max(longest_run(missed[a:b]) for a, b in parts)
         done: list[tuple[np.ndarray, dict[str, Any]]] = []   # this repetition's runs

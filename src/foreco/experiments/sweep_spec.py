@@ -28,7 +28,10 @@ DEFAULT_LAGS = 5
 _NON_SCIENCE = ("cache_dir", "chunk_size")
 #: fields added after the first release: left out of the config hash at these defaults, so the
 #: hash (and a resumed results folder) of an older spec stays what it was
-_HASH_DEFAULTS = {"train_trajectory": None, "pauses": "split", "robot": "niryo_one"}
+#: (``service = "hexp"`` is the law every sweep used before the field existed: the same
+#: numbers, so the same hash; ``"exact"`` gives new numbers and a new hash)
+_HASH_DEFAULTS = {"train_trajectory": None, "pauses": "split", "robot": "niryo_one",
+                  "service": "hexp"}
 
 _DEFAULT_T_IF_S = tuple(float(f"{v:.3g}") for v in np.geomspace(9e-6, 0.05, 10))
 _DEFAULT_P_IF = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -67,6 +70,11 @@ class SweepSpec:
         tau; None is one period.
     queue_size, transport_delay_s : int, float
         AP buffer Q and transport delay D.
+    service : str
+        The AP's service-time law (``foreco.channel.queue.service_law``): ``"hexp"`` (default
+        for now), the paper's hyper-exponential (G/HEXP/1/Q; the law of every documented
+        sweep, whose hash it keeps); ``"exact"``, the backoff counters a frame actually draws
+        (the default once the sweep is regenerated with it, issue 15).
     n_commands : int, optional
         Commands of the test data: the first ``n_commands`` commands of its segments in order
         (the last one used is cut; the report says so); None is all of them (187,109 for the
@@ -127,6 +135,7 @@ class SweepSpec:
     train_trajectory: str | None = None
     pauses: str = "split"
     robot: str = "niryo_one"
+    service: str = "hexp"
 
     def __post_init__(self) -> None:
         from foreco.forecast.base import registered_forecasters
@@ -173,6 +182,8 @@ class SweepSpec:
 
         if self.pauses not in PAUSE_RULES:
             raise ConfigError(f"sweep.pauses must be one of {PAUSE_RULES}, got {self.pauses!r}")
+        if self.service not in ("exact", "hexp"):
+            raise ConfigError(f"sweep.service must be 'exact' or 'hexp', got {self.service!r}")
         if not isinstance(self.robot, str) or not self.robot:
             raise ConfigError(f"sweep.robot must be a robot name or URDF path, got {self.robot!r}")
 
