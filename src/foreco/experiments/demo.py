@@ -314,7 +314,8 @@ def _sweep_section(sweep_dir: Path) -> str:
     if lowest < 1:
         text += (f"\nhold/var = {lowest:.2g} (plain VAR {1 / lowest:.0f} times worse than Hold) "
                  "is not a bug: plain VAR feeds its own forecasts back, and over the long runs "
-                 "of misses of a jammed cell they diverge (bounded only by the joint limits), "
+                 "of misses of a jammed cell they diverge (the end effector stays within the "
+                 "arm's reach only because joint angles wrap in its kinematics), "
                  "which is why the default policy is the calibrated `var+auto` (fade and limits "
                  "tuned on held-out training data); its hold/var+auto is shown next to it.\n")
     return text
