@@ -191,19 +191,8 @@ def _tick_step(f, s, command, has_command):  # noqa: ANN001, ANN202, C901
         elif fade and coast and b > after:
             st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)
         else:
-            if is_hold or i < lags:    # _proposal
-                st = 2
-                for j in range(d):
-                    raw[j] = executed[e - 1, j]
-            else:
-                st = 1
-                base = h - lags
-                for j in range(d):   # lag_sum_step's order: m = r * d + c, ascending
-                    acc = intercept[j]
-                    for r in range(lags):
-                        for c in range(d):
-                            acc += weights[j, r * d + c] * history[base + r, c]
-                    raw[j] = acc
+            st = _chain_proposal(executed, e, history, h, i, lags, is_hold, weights,
+                                 intercept, raw)
             if not fade or st != 1:
                 for j in range(d):
                     q_out[j] = raw[j]
@@ -263,6 +252,7 @@ _clamp_slot = _pk._clamp_slot
 _coast = _pk._coast
 _approach = _pk._approach
 _implausible = _pk._implausible
+_chain_proposal = _pk._chain_proposal
 
 _COMPILED: dict[str, Any] = {}
 
@@ -274,16 +264,7 @@ def _compiled_step() -> Any:
         import numba  # lazy: `import foreco` must not import numba
 
         jit = numba.njit(cache=True, nogil=True)
-        helpers: dict[str, Any] = {}
-        for helper in (_pk._max, _pk._min, _pk._clip, _pk._sign):
-            helpers[helper.__name__] = jit(helper)
-        helpers["_brake_speed"] = jit(_pk._brake_speed)
-        helpers["_clamp_joint"] = jit(rebind(_pk._clamp_joint, **helpers))
-        helpers["_clamp_slot"] = jit(rebind(_pk._clamp_slot, **helpers))
-        helpers["_coast"] = jit(_pk._coast)
-        helpers["_approach"] = jit(rebind(_pk._approach, **helpers))
-        helpers["_implausible"] = jit(_pk._implausible)
-        _COMPILED["step"] = jit(rebind(_tick_step, **helpers))
+        _COMPILED["step"] = jit(rebind(_tick_step, **_pk.compiled_helpers()))
     return _COMPILED["step"]
 
 

@@ -249,6 +249,26 @@ def _approach(executed, e, vt, vv, factor, burst, stop_after, u, period, q_out, 
     return 3 if burst > stop_after else 2
 
 
+def _chain_proposal(executed, e, history, h, slot, lags, is_hold,  # noqa: ANN001, ANN202
+                    weights, intercept, raw):
+    """RecoveryStream._proposal for a missed slot: hold the last executed command (Hold, or
+    fewer than R slots so far: status 2) or chain the linear forecaster on the last R of
+    ``history`` (status 1), into ``raw``; lag_sum_step's order, m = r * d + c ascending."""
+    d = raw.shape[0]
+    if is_hold or slot < lags:
+        for j in range(d):
+            raw[j] = executed[e - 1, j]
+        return 2
+    base = h - lags
+    for j in range(d):
+        acc = intercept[j]
+        for r in range(lags):
+            for c in range(d):
+                acc += weights[j, r * d + c] * history[base + r, c]
+        raw[j] = acc
+    return 1
+
+
 def _implausible(proposal, history, h, slot, lags, limit, guard_window):  # noqa: ANN001, ANN202
     """``RecoveryStream._implausible``: a non-finite proposal, or a second difference above
     ``limit`` (the proposal's, and with ``guard_window`` the window's)."""
@@ -367,19 +387,8 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
             elif fade and coast and b > after:
                 st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)
             else:
-                if is_hold or i < lags:    # _proposal
-                    st = 2
-                    for j in range(d):
-                        raw[j] = executed[e - 1, j]
-                else:
-                    st = 1
-                    base = h - lags
-                    for j in range(d):   # lag_sum_step's order: m = r * d + c, ascending
-                        acc = intercept[j]
-                        for r in range(lags):
-                            for c in range(d):
-                                acc += weights[j, r * d + c] * history[base + r, c]
-                        raw[j] = acc
+                st = _chain_proposal(executed, e, history, h, i, lags, is_hold, weights,
+                                     intercept, raw)
                 if not fade or st != 1:
                     for j in range(d):
                         q_out[j] = raw[j]
@@ -437,10 +446,11 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
 _COMPILED: dict[str, Any] = {}
 
 
-def _numba_kernel() -> Any:
-    """:func:`_policy_recovery` compiled, calling compiled helpers (on first use, or loaded
-    from numba's on-disk cache)."""
-    if not _COMPILED:
+def compiled_helpers() -> dict[str, Any]:
+    """The kernel's helpers compiled (once; numba imported lazily), by name, for
+    :func:`foreco.jit.rebind`: the batch kernel and the agent's one-slot step
+    (:mod:`foreco.recovery.fast_tick`) call the same compiled code."""
+    if "helpers" not in _COMPILED:
         import numba  # lazy: `import foreco` must not import numba
 
         jit = numba.njit(cache=True, nogil=True)
@@ -453,7 +463,19 @@ def _numba_kernel() -> Any:
         helpers["_coast"] = jit(_coast)
         helpers["_approach"] = jit(rebind(_approach, **helpers))
         helpers["_implausible"] = jit(_implausible)
-        _COMPILED["kernel"] = jit(rebind(_policy_recovery, **helpers))
+        helpers["_chain_proposal"] = jit(_chain_proposal)
+        _COMPILED["helpers"] = helpers
+    return _COMPILED["helpers"]
+
+
+def _numba_kernel() -> Any:
+    """:func:`_policy_recovery` compiled, calling compiled helpers (on first use, or loaded
+    from numba's on-disk cache)."""
+    if "kernel" not in _COMPILED:
+        import numba  # lazy: `import foreco` must not import numba
+
+        jit = numba.njit(cache=True, nogil=True)
+        _COMPILED["kernel"] = jit(rebind(_policy_recovery, **compiled_helpers()))
     return _COMPILED["kernel"]
 
 
