@@ -85,8 +85,34 @@ def _float_vector(value: object, name: str) -> np.ndarray:
     return x
 
 
+class _BranchLaw:
+    """What a service law with branch probabilities ``a`` (delivered after j retransmissions,
+    the loss branch last) and ``branch_means_s`` derives from them."""
+
+    a: np.ndarray
+
+    @property
+    def loss_probability(self) -> float:
+        """``a[-1]``: probability that the retry limit is exceeded."""
+        return float(self.a[-1])
+
+    @property
+    def mean_service_s(self) -> float:
+        """Mean MAC time per frame, lost ones included: ``sum_j a_j mean_j``."""
+        return float(self.a @ self.branch_means_s)
+
+    @property
+    def mean_delivered_service_s(self) -> float:
+        """Mean service of delivered frames: ``sum_{j<m} a_j mean_j / (1 - a_loss)`` (nan if
+        none)."""
+        delivered = 1.0 - self.loss_probability
+        if delivered <= 0.0:
+            return float("nan")
+        return float(self.a[:-1] @ self.branch_means_s[:-1] / delivered)
+
+
 @dataclass(frozen=True, eq=False)  # array fields: compare the arrays, not the objects
-class ServiceMixture:
+class ServiceMixture(_BranchLaw):
     """Hyperexponential MAC service time of one frame.
 
     Attributes
@@ -142,27 +168,9 @@ class ServiceMixture:
         return cls(**values)
 
     @property
-    def loss_probability(self) -> float:
-        """``a[-1]``: probability that the retry limit is exceeded."""
-        return float(self.a[-1])
-
-    @property
     def branch_means_s(self) -> np.ndarray:
         """ndarray of shape (m + 1,): mean of every branch, the loss branch last."""
         return np.append(self.mean_delay_s, self.loss_service_s)
-
-    @property
-    def mean_service_s(self) -> float:
-        """Mean MAC time per frame, lost ones included: sum_j a_j E_j + a_loss loss_service_s."""
-        return float(self.a @ self.branch_means_s)
-
-    @property
-    def mean_delivered_service_s(self) -> float:
-        """Mean service of delivered frames: sum_{j<m} a_j E_j / (1 - a_loss) (nan if none)."""
-        delivered = 1.0 - self.loss_probability
-        if delivered <= 0.0:
-            return float("nan")
-        return float(self.a[:-1] @ self.mean_delay_s / delivered)
 
 
 def sample_service(mixture: ServiceMixture | Any, n: int, rng: np.random.Generator, *,
@@ -213,7 +221,7 @@ DEFAULT_SERVICE = "hexp"
 
 
 @dataclass(frozen=True, eq=False)  # array fields: compare the arrays, not the objects
-class ExactService:
+class ExactService(_BranchLaw):
     """The service time a frame can actually have under the 802.11 model's backoff law.
 
     A frame is delivered after exactly ``j`` retransmissions with probability ``a[j]``
@@ -305,11 +313,6 @@ class ExactService:
         """R: attempts per frame (``len(a) - 1``)."""
         return int(self.a.size - 1)
 
-    @property
-    def loss_probability(self) -> float:
-        """``a[-1]``: probability that the retry limit is exceeded."""
-        return float(self.a[-1])
-
     def _branch(self, backoff: np.ndarray) -> np.ndarray:
         r = self.retry_limit
         cum = np.cumsum(backoff * self.decrement_s)
@@ -331,19 +334,6 @@ class ExactService:
     def max_service_s(self) -> float:
         """No frame's service exceeds ``T_s + R T_c + sum_k sigma_k (W_k - 1)``."""
         return float(self.success_s + self.branch_max_s[-1])
-
-    @property
-    def mean_service_s(self) -> float:
-        """Mean MAC time per frame, lost ones included: ``sum_j a_j mean_j``."""
-        return float(self.a @ self.branch_means_s)
-
-    @property
-    def mean_delivered_service_s(self) -> float:
-        """Mean service of delivered frames (nan if none)."""
-        delivered = 1.0 - self.loss_probability
-        if delivered <= 0.0:
-            return float("nan")
-        return float(self.a[:-1] @ self.branch_means_s[:-1] / delivered)
 
 
 def service_law(model: Any, service: str | None = None) -> ServiceMixture | ExactService:
