@@ -146,13 +146,16 @@ def run_demo(config: DemoConfig = DemoConfig(), show_progress: bool = True,
     n_workers = demo_workers(workers)
     robot = load_robot(config.robot)
     run_dir = new_run_dir(check_output_folder(config.output_dir, "--output-dir"))  # before any work
-    sweep = _start_quick_sweep(run_dir, config, show_progress, n_workers) \
-        if config.quick_sweep else None
+    sweep = None
     try:
         train, test, controlled_test, data_text = _demo_data(config, robot, show_progress)
         fitted: dict[tuple[str, int], Any] = {}
         accuracy = run_accuracy(train, test, robot.forward_kinematics, config.accuracy,
                                 show_progress, workers=n_workers, fitted=fitted)
+        # the quick sweep starts now, beside the single-process variant set-up (calibration),
+        # not beside the accuracy jobs that already keep every core busy
+        sweep = _start_quick_sweep(run_dir, config, show_progress, n_workers) \
+            if config.quick_sweep else None
         best = accuracy.best_lags
         limits = _demo_limits(config, robot, train, controlled_test)
 
