@@ -134,8 +134,10 @@ CASES: list[Case] = [
     Case("agent --log-file a folder",
          lambda t: ["agent", "--duration", "1", "--log-file", str(t)], 2, "is a folder"),
     # a folder where a file is read
-    Case("data check a folder", lambda t: ["data", "check", str(t)], 2, ""),
-    Case("train a folder", lambda t: ["train", str(t), "-o", str(t / "m.npz")], 2, ""),
+    Case("data check a folder", lambda t: ["data", "check", str(t)], 2,
+         "missing meta/info.json"),
+    Case("train a folder", lambda t: ["train", str(t), "-o", str(t / "m.npz")], 2,
+         "missing meta/info.json"),
     Case("demo --config a folder", lambda t: ["demo", "--config", str(t)], 2, "is a folder"),
     # 2. data sanity
     Case("train on data with 1e308",

@@ -108,14 +108,8 @@ def plot_heatmaps(means: Any, path: str | Path, caption: str = "") -> Path:
                         colour = "black"
                     ax.text(x, y, _format_value(value), ha="center", va="center",
                             fontsize=font, color=colour)
-            ax.set_xticks(np.arange(t_if.size), [_format_ms(t) for t in t_if],
-                          rotation=45 if t_if.size > 5 else 0, fontsize=7)
-            ax.set_yticks(np.arange(p_if.size), [f"{p:.3g}" for p in p_if], fontsize=7)
-            ax.set_title(f"{policy_display_name(policy)} - {int(r)} robots", fontsize=9)
-            if i == axes.shape[0] - 1:
-                ax.set_xlabel("interference duration $t_{if}$ [ms]", fontsize=8)
-            if j == 0:
-                ax.set_ylabel("interference probability $p_{if}$", fontsize=8)
+            _label_panel(ax, t_if, p_if, f"{policy_display_name(policy)} - {int(r)} robots",
+                         last_row=i == axes.shape[0] - 1, first_column=j == 0)
     bar = fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.9, pad=0.01)
     bar.set_label("mean end-effector RMSE [mm] (log scale)", fontsize=8)
     bar.ax.tick_params(labelsize=7)
@@ -213,14 +207,9 @@ def plot_ratio_heatmaps(means: Any, policy: str, path: str | Path, baseline: str
                     else:
                         ax.text(x, y, _format_ratio_value(value), ha="center", va="center",
                                 fontsize=font, color="white" if dark else "black")
-            ax.set_xticks(np.arange(t_if.size), [_format_ms(t) for t in t_if],
-                          rotation=45 if t_if.size > 5 else 0, fontsize=7)
-            ax.set_yticks(np.arange(p_if.size), [f"{p:.3g}" for p in p_if], fontsize=7)
-            ax.set_title(f"{_SPACES.get(grid.column, grid.column)} - {int(r)} robots", fontsize=9)
-            if i == axes.shape[0] - 1:
-                ax.set_xlabel("interference duration $t_{if}$ [ms]", fontsize=8)
-            if j == 0:
-                ax.set_ylabel("interference probability $p_{if}$", fontsize=8)
+            _label_panel(ax, t_if, p_if,
+                         f"{_SPACES.get(grid.column, grid.column)} - {int(r)} robots",
+                         last_row=i == axes.shape[0] - 1, first_column=j == 0)
     bar = fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.9, pad=0.01)
     ticks = _ratio_ticks(limit)
     bar.set_ticks(ticks, labels=[f"{t:.3g}" for t in ticks])
@@ -236,3 +225,16 @@ def plot_ratio_heatmaps(means: Any, policy: str, path: str | Path, baseline: str
     fig.savefig(buffer, format="png", dpi=130)
     plt.close(fig)
     return atomic_write_bytes(path, buffer.getvalue())
+
+
+def _label_panel(ax, t_if, p_if, title: str, last_row: bool, first_column: bool) -> None:  # noqa: ANN001
+    """Ticks, title and (on the outer panels only) axis labels of one heatmap panel."""
+    ax.set_xticks(np.arange(t_if.size), [_format_ms(t) for t in t_if],
+                  rotation=45 if t_if.size > 5 else 0, fontsize=7)
+    ax.set_yticks(np.arange(p_if.size), [f"{p:.3g}" for p in p_if], fontsize=7)
+    ax.set_title(title, fontsize=9)
+    if last_row:
+        ax.set_xlabel("interference duration $t_{if}$ [ms]", fontsize=8)
+    if first_column:
+        ax.set_ylabel("interference probability $p_{if}$", fontsize=8)
+
