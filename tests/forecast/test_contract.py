@@ -20,6 +20,7 @@ FORECASTERS = {
     "kalman": {"lags": 8},
     "es": {"lags": 6, "max_train": 500},
     "online_var": {"lags": 4},
+    "motionmatch": {"lags": 5, "k": 8},
     # tiny and short: the contract, not the accuracy (tests/forecast/test_seq2seq.py)
     "seq2seq": {"lags": 4, "encoder_units": 8, "decoder_units": 4, "activation": "tanh",
                 "epochs": 2, "show_progress": False},

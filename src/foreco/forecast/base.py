@@ -443,6 +443,17 @@ class Forecaster:
         """
         raise NotImplementedError
 
+    def forecast_spread(self, history: Any) -> np.ndarray | None:
+        """How uncertain the one-step forecast from ``history`` is, per joint, or None.
+
+        Optional: a model that can say how much its evidence disagrees about the next command
+        returns an ndarray of shape (d,) in the commands' unit (:class:`~foreco.forecast.
+        motion_match.MotionMatch`: the weighted standard deviation of its neighbours' moves);
+        the default, for models that give none, is None. Nothing in the recovery rule reads it
+        yet (meant for a policy that fades earlier when the spread is large).
+        """
+        return None
+
     def observe(self, window: np.ndarray, actual: np.ndarray) -> None:
         """Learn from one real command ``actual`` (d,) that followed ``window`` (R, d).
 

@@ -1,0 +1,149 @@
+"""MotionMatch's cost: one chained forecast (the agent's hot path) and the batch recovery rule
+(what the sweep runs), with VAR(5) and Hold as baselines in the same run.
+
+Data: the real Piper recording (``../shared/data/real/piper-leader-follower``; 55 episodes at
+15 fps), trained on the first 80 % of its episodes; or ``--data synthetic``, a pick-and-place
+motion repeated in 50 segments (tests/forecast/test_motion_match.py's generator).
+
+1. One-step latency: ``_predict_next`` (the recovery core's call) on a chain that grows, i.e.
+   bursts of ``--burst`` misses from random origins in the test episodes, each forecast fed back;
+   MotionMatch and VAR(5) each on its own chain from the same origins, interleaved; p50 and p99
+   over ``--calls`` calls.
+2. Batch: ``Variant(model).simulate(q, delays, deadline, period)`` (the sweep's call) on a stream
+   of ``--commands`` commands (the test episodes, repeated) with ``--miss`` of them missed in
+   bursts of ``--burst``; best of ``--repeats``; command-steps/s counts every command.
+
+Agreement (exit 1 on failure): the batch form's executed stream equals the one-step form
+(``_predict_next`` per missed slot, in order) bit for bit, for every query engine run.
+
+Run: ``python benchmarks/bench_motion_match.py [--data synthetic]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+from timing import Checks, best_of
+
+ROOT = Path(__file__).resolve().parents[1]
+PIPER = ROOT.parent / "shared" / "data" / "real" / "piper-leader-follower" / "dataset"
+
+
+def load(kind: str) -> tuple[list[np.ndarray], list[np.ndarray], float]:
+    if kind == "piper":
+        from foreco.data import load_recording
+
+        segments = load_recording(PIPER)
+        arrays, period = [s.q for s in segments], float(segments[0].period_s)
+    else:
+        sys.path.insert(0, str(ROOT))
+        from tests.forecast.test_motion_match import pick_and_place
+
+        arrays, period = pick_and_place(50, seed=1), 0.02
+    n = int(round(0.8 * len(arrays)))
+    return arrays[:n], arrays[n:], period
+
+
+def main() -> None:
+    import foreco
+    from foreco.experiments.variants import Variant
+    from foreco.forecast import VAR, Hold, MotionMatch
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", choices=("piper", "synthetic"), default="piper")
+    parser.add_argument("--calls", type=int, default=10_000)
+    parser.add_argument("--burst", type=int, default=25)
+    parser.add_argument("--commands", type=int, default=100_000)
+    parser.add_argument("--miss", type=float, default=0.10)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    train, test, period = load(args.data)
+    engines = ["numba", "scipy"] if importlib.util.find_spec("numba") else ["scipy"]
+    mm = MotionMatch().fit(train)
+    var, hold = VAR(lags=5).fit(train), Hold().fit(train)
+    print(f"foreco {foreco.__version__}, numpy {np.__version__}, Python "
+          f"{platform.python_version()}; data {args.data}: {len(train)} training segments "
+          f"({sum(map(len, train))} commands, {len(mm.last_)} windows indexed, key "
+          f"{mm.scale_.size}-d), {len(test)} test segments; MotionMatch(lags=5, k=8), "
+          f"VAR(lags=5); seed 0\n")
+    check = Checks("bench_motion_match")
+    rng = np.random.default_rng(0)
+    rows = []
+
+    # -- 1. one-step latency on growing chains ---------------------------------------------------
+    bursts = -(-args.calls // args.burst)
+    choice = rng.integers(0, len(test), size=bursts)
+    origins = [(int(k), int(rng.integers(5, len(test[k])))) for k in choice]
+    for engine in engines:
+        mm.query_engine = engine
+        mm._predict_next(test[0][:5])  # compile / warm up
+        times = {"mm": [], "var": []}
+        for k, o in origins:
+            chains = {"mm": test[k][o - 5:o].copy(), "var": test[k][o - 5:o].copy()}
+            for _ in range(args.burst):
+                for name, model in (("mm", mm), ("var", var)):
+                    window = np.ascontiguousarray(chains[name][-5:])
+                    t0 = __import__("time").perf_counter_ns()
+                    nxt = model._predict_next(window)
+                    times[name].append(__import__("time").perf_counter_ns() - t0)
+                    chains[name] = np.vstack([chains[name], nxt])
+        for name, label in (("mm", f"MotionMatch ({engine} query)"), ("var", "VAR(5)")):
+            if name == "var" and engine != engines[0]:
+                continue
+            us = np.array(times[name][:args.calls]) / 1e3
+            rows.append((f"one-step forecast, chained: {label}", f"{np.median(us):.1f} us",
+                         f"{np.percentile(us, 99):.1f} us", f"{len(us)} calls"))
+        base = np.median(np.array(times["var"]) / 1e3)
+        rows.append((f"  MotionMatch ({engine}) / VAR median", f"{np.median(times['mm']) / 1e3 / base:.1f}x",
+                     "", ""))
+
+    # -- 2. batch form -----------------------------------------------------------------------
+    q = np.vstack(test)
+    q = np.vstack([q] * (-(-args.commands // len(q))))[:args.commands]
+    n = len(q)
+    delays = np.full(n, 0.2 * period)
+    n_bursts = int(args.miss * n / args.burst)
+    starts = np.sort(rng.choice(np.arange(5, n - args.burst) // (2 * args.burst),
+                                size=n_bursts, replace=False)) * 2 * args.burst + 5
+    for s in starts:
+        delays[s:s + args.burst] = np.inf
+    missed = delays > period
+    print(f"batch stream: {n} commands, {missed.sum()} missed ({missed.mean():.1%}) in "
+          f"{n_bursts} bursts of {args.burst}\n")
+    base_rate = None
+    for label, model in (("Hold", hold), ("VAR(5)", var)):
+        variant = Variant(model)
+        t = best_of(lambda: variant.simulate(q, delays, period, period), args.repeats)
+        rows.append((f"batch simulate: {label}", f"{n / t / 1e6:.2f} M cmd/s", f"{t * 1e3:.1f} ms",
+                     f"best of {args.repeats}"))
+        base_rate = n / t if label == "VAR(5)" else base_rate
+    for engine in engines:
+        mm.query_engine = engine
+        variant = Variant(mm)
+        variant.simulate(q[:200], delays[:200], period, period)  # warm up
+        t = best_of(lambda: variant.simulate(q, delays, period, period), args.repeats)
+        rows.append((f"batch simulate: MotionMatch ({engine} query)",
+                     f"{n / t / 1e6:.3f} M cmd/s", f"{t * 1e3:.1f} ms",
+                     f"best of {args.repeats}; {t / missed.sum() * 1e6:.1f} us per miss; "
+                     f"VAR / MotionMatch {base_rate / (n / t):.1f}x"))
+        batch = variant.simulate(q, delays, period, period).executed
+        one = q.copy()
+        for i in np.flatnonzero(missed):
+            one[i] = one[i - 1] if i < 5 else mm._predict_next(one[i - 5:i])
+        check(np.array_equal(batch, one), f"MotionMatch ({engine}): batch form == one-step form "
+              f"bit for bit over {missed.sum()} misses (max |diff| {np.abs(batch - one).max():.1e})")
+
+    print("| measure | value | p99 / time | note |")
+    print("|---|---|---|---|")
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+    check.exit_on_failure()
+
+
+if __name__ == "__main__":
+    main()

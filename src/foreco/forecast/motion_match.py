@@ -1,0 +1,380 @@
+"""Motion matching: forecast the next command from the nearest training windows' own next move.
+
+A repeated task (the same pick and place, episode after episode) makes the operator's recent
+motion a good key into what they did next the other times. :class:`MotionMatch` indexes every
+training window in a :class:`scipy.spatial.cKDTree` and forecasts by the k nearest ones.
+
+What is indexed
+---------------
+A window is the last R commands ``w`` (R = ``lags``, oldest first) of one segment. Its key is
+
+    ``[w[0] / s, w[1] / s, ..., w[R-1] / s, (w[R-1] - w[R-2]) / v]``
+
+with ``s`` each joint's standard deviation over the training commands (absolute positions: on
+a repeated task they say *where in the task* the arm is) and ``v`` each joint's standard
+deviation of the one-period differences inside the segments (the velocity, so that it weighs
+as much as one position row and is not lost next to the positions). A joint whose deviation is
+zero (it never moves) is scaled by 1. With ``lags = 1`` there is no difference in the window and
+the key is the position alone. The Euclidean distance between keys is the match distance.
+
+Future of a window, and the segment-end rule
+--------------------------------------------
+For each indexed window the model stores the row of its last command in the stacked training
+commands (``last_``) and the row one past the end of its segment (``stop_``): its future is
+``commands_[last_ + 1:stop_]``, never anything after its segment's end. The one-step forecast
+reads one future command, so only windows with at least one (``last_ + 1 < stop_``) are indexed:
+a window that ends its segment has no future and is left out (it is *excluded*, never given a
+future from the next segment, nor a held velocity). Over a burst the forecasts are chained and
+the neighbours re-queried every slot, so no forecast ever reads more than one future command of a
+neighbour; every window in the tree has that command inside its own segment.
+
+Forecast
+--------
+For the current window ``w`` with the k nearest keys at distances ``dist_j`` and displacements
+``delta_j = commands_[last_j + 1] - commands_[last_j]`` (each neighbour's next move from its own
+last pose), the forecast is ``w[-1] + sum_j a_j delta_j`` with ``a_j = u_j / sum(u)``,
+``u_j = 1 / (dist_j + eps)``: the inverse-distance weighted move, aligned to the current pose.
+An exact match (distance 0) gets weight ``1 / eps`` and dominates. The weighted sums are
+accumulated in neighbour order (``cumsum``), the same operations whatever the number of windows,
+so the one-step form (:meth:`_predict_next`) and the batched form (:meth:`_predict_next_batch`,
+which the recovery rule's batch engine calls) give identical bits.
+
+Query engines
+-------------
+The tree is built by ``cKDTree`` (sliding-midpoint splits, 16 keys a leaf). With numba
+installed (the ``fast`` extra) the k-nearest search runs compiled over that tree's nodes
+(flattened once after fit or load), together with the key and the weighted sum, one call per
+forecast or per batch: ``cKDTree.query`` alone costs ~14 us a call in Python overhead, several
+times the search itself. Without numba, ``cKDTree.query`` and numpy do the same arithmetic. Both
+are exact k-nearest searches; either gives the same bits for one window as for a batch (the
+model's attribute ``query_engine``, ``"auto"``, ``"numba"`` or ``"scipy"``, picks; the two can
+differ in the last bits of a distance and so of the forecast, and in which of two equally near
+windows they take).
+
+Spread
+------
+:meth:`forecast_spread` gives, per joint, the weighted standard deviation of the neighbours'
+displacements around their weighted mean, ``sqrt(sum_j a_j (delta_j - mean)^2)``: how much the
+k matches disagree about the next move (0 when they agree, or for an exact match).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from foreco.errors import ConfigError, DataError
+from foreco.forecast.base import Forecaster, check_is_fitted, check_lags
+
+
+class MotionMatch(Forecaster):
+    """k-nearest-neighbour motion matching over the training windows (see the module notes).
+
+    Parameters
+    ----------
+    lags : int
+        History length R of a window (its key: R positions and the last difference).
+    k : int
+        Neighbours per forecast.
+    eps : float
+        Added to each distance before inverting (in units of the scaled key; > 0).
+
+    Attributes
+    ----------
+    commands_ : ndarray of shape (M, d)
+        The training commands of the used segments, stacked.
+    last_ : ndarray of int64, shape (N,)
+        Row in ``commands_`` of each indexed window's last command.
+    stop_ : ndarray of int64, shape (N,)
+        Row one past the end of that window's segment (its future: ``commands_[last_+1:stop_]``).
+    scale_ : ndarray of shape (R*d + d,) (``R*d`` for ``lags = 1``)
+        What each key entry is divided by (positions: ``s`` per joint, R times; then ``v``).
+    """
+
+    name = "motionmatch"
+    _param_names = ("lags", "k", "eps")
+    _state_names = ("commands_", "last_", "stop_", "scale_")
+
+    #: ``"auto"`` (numba when installed), ``"numba"`` or ``"scipy"``: see the module notes
+    query_engine: str = "auto"
+
+    def __init__(self, lags: int = 5, k: int = 8, eps: float = 1e-9) -> None:
+        self.lags = lags
+        self.k = k
+        self.eps = eps
+
+    # -- parameters and fit -------------------------------------------------------------------
+    def _validate_params(self) -> None:
+        check_lags(self.lags)
+        if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
+            raise ConfigError(f"'k' must be an int >= 1, got {self.k!r}")
+        if isinstance(self.eps, bool) or not isinstance(self.eps, (int, float, np.floating)) \
+                or not math.isfinite(self.eps) or self.eps <= 0:
+            raise ConfigError(f"'eps' must be a finite number > 0, got {self.eps!r}")
+
+    @property
+    def _key_size(self) -> int:
+        return self.n_features_ * (self.lags + (1 if self.lags > 1 else 0))
+
+    def _fit(self, y: np.ndarray) -> None:
+        self._fit_segments([y])
+
+    def _fit_segments(self, segments: list[np.ndarray]) -> None:
+        lags = int(self.lags)
+        commands = segments[0] if len(segments) == 1 else np.vstack(segments)
+        lengths = np.array([len(s) for s in segments], dtype=np.int64)
+        first = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+        stops = first + lengths
+        # windows whose last command has a next one in the same segment: last rows
+        # first + R - 1 .. stop - 2 of each segment
+        last = np.concatenate([np.arange(a + lags - 1, b - 1, dtype=np.int64)
+                               for a, b in zip(first, stops)])
+        stop = np.concatenate([np.full(max(int(b - 1 - (a + lags - 1)), 0), b, dtype=np.int64)
+                               for a, b in zip(first, stops)])
+        if len(last) < int(self.k):
+            raise ConfigError(f"'k' is {self.k} but the training data give only {len(last)} "
+                              f"windows of {lags} commands with a next command (fit on more "
+                              f"data or choose k <= {len(last)})")
+        position = _safe_scale(np.std(commands, axis=0))
+        scale = [np.tile(position, lags)]
+        if lags > 1:
+            steps = np.vstack([np.diff(s, axis=0) for s in segments])
+            scale.append(_safe_scale(np.std(steps, axis=0)))
+        self.commands_ = np.ascontiguousarray(commands, dtype=np.float64)
+        self.last_, self.stop_ = last, stop
+        self.scale_ = np.concatenate(scale)
+        self.n_features_ = int(commands.shape[1])  # set again by fit; needed by _after_load
+        self._after_load()
+        self._note_fit(f"{len(last):,} windows indexed, k = {self.k}")
+
+    def _expected_state_shapes(self) -> dict[str, tuple[int, ...]]:
+        return {"scale_": (self._key_size,)}
+
+    def _after_load(self) -> None:
+        commands, last, stop = self.commands_, self.last_, self.stop_
+        d = self.n_features_
+        if commands.ndim != 2 or commands.shape[1] != d or last.ndim != 1 \
+                or stop.shape != last.shape or last.dtype.kind != "i" or stop.dtype.kind != "i":
+            raise DataError(f"MotionMatch: inconsistent learned arrays (commands_ "
+                            f"{commands.shape}, last_ {last.shape} {last.dtype}, stop_ "
+                            f"{stop.shape} {stop.dtype})")
+        if len(last) < int(self.k):
+            raise DataError(f"MotionMatch: {len(last)} indexed windows, fewer than k = {self.k}")
+        # every indexed window has its next command inside its own segment
+        if len(last) and (last.min() < self.lags - 1 or np.any(last + 1 >= stop)
+                          or stop.max() > len(commands)):
+            raise DataError("MotionMatch: a window's future would leave its segment "
+                            "(last_ + 1 must be < stop_ <= len(commands_))")
+        if np.any(self.scale_ <= 0):
+            raise DataError("MotionMatch: 'scale_' must be > 0")
+        self._inverse = 1.0 / self.scale_
+        offsets = np.arange(-int(self.lags) + 1, 1)
+        keys = self._keys(commands[last[:, None] + offsets])
+        self._tree = cKDTree(keys, leafsize=_LEAF_SIZE)
+        self._moves = np.ascontiguousarray(commands[last + 1] - commands[last])
+        self._flat: tuple | None = None  # the compiled search's arrays, built when first used
+
+    def _kernel_arrays(self) -> tuple | None:
+        """The compiled search's arguments (after the window), or None for ``"scipy"``."""
+        engine = self.query_engine
+        if engine not in _QUERY_ENGINES:
+            raise ConfigError(f"'query_engine' must be one of {_QUERY_ENGINES}, got {engine!r}")
+        if engine == "scipy" or (engine == "auto" and _numba_match() is None):
+            return None
+        if _numba_match() is None:
+            raise ConfigError("'query_engine' is 'numba' but numba is not installed "
+                              "(pip install numba)")
+        if self._flat is None:
+            order = self._tree.indices
+            nodes = _flatten(self._tree)
+            self._flat = (self._inverse, int(self.lags), int(self.k), float(self.eps),
+                          np.ascontiguousarray(self._tree.data[order]),
+                          np.ascontiguousarray(self._moves[order]), *nodes)
+        return self._flat
+
+    # -- forecast -----------------------------------------------------------------------------
+    def _keys(self, windows: np.ndarray) -> np.ndarray:
+        """Keys of (N, R, d) windows -> (N, F)."""
+        flat = windows.reshape(len(windows), -1)
+        if self.lags > 1:
+            flat = np.concatenate([flat, windows[:, -1] - windows[:, -2]], axis=1)
+        return flat * self._inverse
+
+    def _neighbours(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised weights (N, k) and moves (N, k, d) of each window's k nearest."""
+        dist, index = self._tree.query(self._keys(windows), k=int(self.k))
+        n = len(windows)
+        dist, index = np.reshape(dist, (n, -1)), np.reshape(index, (n, -1))
+        weight = 1.0 / (dist + self.eps)
+        # sequential sums (cumsum): the same bits for one window as for many
+        weight /= np.cumsum(weight, axis=1)[:, -1:]
+        return weight, self._moves[index]
+
+    def _forecast_rows(self, windows: np.ndarray, spread: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Forecasts (N, d) of (N, R, d) windows, and the spreads (N, d) (zeros unless asked)."""
+        flat = self._kernel_arrays()
+        n, d = len(windows), windows.shape[2]
+        if flat is not None:
+            out, spreads = np.empty((n, d)), np.zeros((n, d) if spread else (0, d))
+            _numba_match()(windows, *flat, out, spreads)
+            return out, spreads
+        weight, moves = self._neighbours(windows)
+        mean = np.cumsum(weight[:, :, None] * moves, axis=1)[:, -1]
+        spreads = np.zeros((0, d))
+        if spread:
+            dev = moves - mean[:, None, :]
+            spreads = np.sqrt(np.cumsum(weight[:, :, None] * dev * dev, axis=1)[:, -1])
+        return windows[:, -1] + mean, spreads
+
+    def _predict_next_batch(self, windows: np.ndarray) -> np.ndarray:
+        return self._forecast_rows(windows, False)[0]
+
+    def _predict_next(self, window: np.ndarray) -> np.ndarray:
+        return self._forecast_rows(window[None], False)[0][0]
+
+    def forecast_spread(self, history: Any) -> np.ndarray:
+        """Per joint, the weighted standard deviation of the k neighbours' moves for the
+        one-step forecast from ``history`` (array_like (R', d), last R rows used): shape (d,),
+        in the commands' unit."""
+        return self.predict_with_spread(history)[1]
+
+    def predict_with_spread(self, history: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The one-step forecast (d,) from ``history`` (the same bits as ``predict(history)``)
+        and its :meth:`forecast_spread` (d,)."""
+        check_is_fitted(self)
+        forecast, spread = self._forecast_rows(self._check_history(history)[None], True)
+        return forecast[0], spread[0]
+
+
+def _safe_scale(std: np.ndarray) -> np.ndarray:
+    """A joint's deviation, or 1 where it is zero (a joint that never moves)."""
+    return np.where(std > 0, std, 1.0)
+
+
+_QUERY_ENGINES = ("auto", "numba", "scipy")
+_LEAF_SIZE = 16
+
+
+def _flatten(tree: cKDTree) -> tuple[np.ndarray, ...]:
+    """A cKDTree's nodes as arrays (split dimension, -1 for a leaf; split value; lesser and
+    greater child; first and last+1 position in ``tree.indices``), root first."""
+    nodes, stack = [], [tree.tree]
+    while stack:
+        nodes.append(stack.pop())
+        if nodes[-1].split_dim >= 0:
+            stack += [nodes[-1].greater, nodes[-1].lesser]
+    number = {id(node): i for i, node in enumerate(nodes)}
+    dims = np.array([n.split_dim for n in nodes], dtype=np.int64)
+    splits = np.array([n.split if n.split_dim >= 0 else 0.0 for n in nodes])
+    lesser = np.array([number[id(n.lesser)] if n.split_dim >= 0 else -1 for n in nodes],
+                      dtype=np.int64)
+    greater = np.array([number[id(n.greater)] if n.split_dim >= 0 else -1 for n in nodes],
+                       dtype=np.int64)
+    start = np.array([n.start_idx for n in nodes], dtype=np.int64)
+    end = np.array([n.end_idx for n in nodes], dtype=np.int64)
+    return dims, splits, lesser, greater, start, end
+
+
+def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  # noqa: ANN001
+           greater, start, end, out, spreads):
+    """Compiled k-nearest forecast of each window (numba source; see the module notes).
+
+    ``keys``/``moves`` are in the tree's leaf order. For each window: its key, an exact
+    depth-first k-nearest search (a subtree is skipped when the squared distance to its
+    splitting plane, or its parent's bound, is not below the k-th best so far), then the
+    inverse-distance weights and the weighted move, summed in neighbour order (nearest first).
+    ``spreads`` of shape (N, d) also gets the weighted standard deviation; (0, d): not asked.
+    """
+    n, _, d = windows.shape
+    size = keys.shape[1]
+    flat_size = lags * d
+    key = np.empty(size)
+    best = np.empty(k)
+    which = np.empty(k, dtype=np.int64)
+    weight = np.empty(k)
+    stack_node = np.empty(len(dims) + 1, dtype=np.int64)
+    stack_bound = np.empty(len(dims) + 1)
+    for row in range(n):
+        for r in range(lags):
+            for j in range(d):
+                key[r * d + j] = windows[row, r, j] * inverse[r * d + j]
+        if size > flat_size:
+            for j in range(d):
+                key[flat_size + j] = (windows[row, lags - 1, j]
+                                      - windows[row, lags - 2, j]) * inverse[flat_size + j]
+        for m in range(k):
+            best[m] = np.inf
+            which[m] = -1
+        top = 0
+        stack_node[0] = 0
+        stack_bound[0] = 0.0
+        while top >= 0:
+            node = stack_node[top]
+            bound = stack_bound[top]
+            top -= 1
+            if bound >= best[k - 1]:
+                continue
+            dim = dims[node]
+            if dim < 0:
+                for p in range(start[node], end[node]):
+                    dist2 = 0.0
+                    for m in range(size):
+                        diff = key[m] - keys[p, m]
+                        dist2 += diff * diff
+                    if dist2 < best[k - 1]:
+                        slot = k - 1
+                        while slot > 0 and best[slot - 1] > dist2:
+                            best[slot] = best[slot - 1]
+                            which[slot] = which[slot - 1]
+                            slot -= 1
+                        best[slot] = dist2
+                        which[slot] = p
+                continue
+            gap = key[dim] - splits[node]
+            if gap < 0.0:
+                near, far = lesser[node], greater[node]
+            else:
+                near, far = greater[node], lesser[node]
+            top += 1
+            stack_node[top] = far
+            stack_bound[top] = max(bound, gap * gap)
+            top += 1
+            stack_node[top] = near
+            stack_bound[top] = bound
+        total = 0.0
+        for m in range(k):
+            weight[m] = 1.0 / (np.sqrt(best[m]) + eps)
+            total += weight[m]
+        for m in range(k):
+            weight[m] = weight[m] / total
+        for j in range(d):
+            mean = 0.0
+            for m in range(k):
+                mean += weight[m] * moves[which[m], j]
+            out[row, j] = windows[row, lags - 1, j] + mean
+            if spreads.shape[0]:
+                var = 0.0
+                for m in range(k):
+                    dev = moves[which[m], j] - mean
+                    var += weight[m] * dev * dev
+                spreads[row, j] = np.sqrt(var)
+
+
+_NUMBA_MATCH: Any = None
+_NUMBA_MISSING = False
+
+
+def _numba_match() -> Any:
+    """:func:`_match` compiled, or None without numba (imported lazily)."""
+    global _NUMBA_MATCH, _NUMBA_MISSING
+    if _NUMBA_MATCH is None and not _NUMBA_MISSING:
+        try:
+            import numba
+        except ImportError:
+            _NUMBA_MISSING = True
+            return None
+        _NUMBA_MATCH = numba.njit(cache=True, nogil=True)(_match)
+    return _NUMBA_MATCH

@@ -1,0 +1,218 @@
+"""MotionMatch: k-nearest motion matching over training windows."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from foreco.errors import ConfigError, DataError
+from foreco.forecast import VAR, Hold, MotionMatch, load_forecaster, make_forecaster
+from foreco.recovery.core import simulate_detailed
+
+from ..conftest import smooth_stream
+
+ENGINES = ["scipy"] + (["numba"] if importlib.util.find_spec("numba") else [])
+
+
+def pick_and_place(n_segments: int, noise: float = 2e-3, seed: int = 0,
+                   dwell: int = 15) -> list[np.ndarray]:
+    """One pick-and-place-like motion of 3 joints (reach, pause, lift and carry, pause, return;
+    the pauses ``dwell`` steps long, 0: none), repeated in ``n_segments`` segments with a small
+    random time stretch and sensor noise."""
+    rng = np.random.default_rng(seed)
+    poses = np.array([[0.0, 0.2, -0.3], [0.9, -0.4, 0.5], [0.9, -0.4, 0.5], [-0.6, 0.6, 0.1],
+                      [-0.6, 0.6, 0.1], [0.0, 0.2, -0.3]])
+    durations = [60, dwell, 80, dwell, 70]
+    out = []
+    for _ in range(n_segments):
+        parts = []
+        for a, b, steps in zip(poses[:-1], poses[1:], durations):
+            if steps == 0:
+                continue
+            steps = int(round(steps * rng.uniform(0.95, 1.05)))
+            s = np.linspace(0.0, 1.0, steps, endpoint=False)
+            blend = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5  # minimum jerk
+            parts.append(a + blend[:, None] * (b - a))
+        out.append(np.vstack(parts) + noise * rng.normal(size=(sum(map(len, parts)), 3)))
+    return out
+
+
+def chained_error(model, segment: np.ndarray, start: int, misses: int) -> float:
+    forecast = model.predict(segment[:start], misses)
+    return float(np.sqrt(np.mean((forecast - segment[start:start + misses]) ** 2)))
+
+
+def test_registered_and_made_by_name():
+    model = make_forecaster("motionmatch", k=3)
+    assert isinstance(model, MotionMatch) and model.get_params() == {"lags": 5, "k": 3,
+                                                                     "eps": 1e-9}
+
+
+@pytest.mark.parametrize("misses", [50, 100])
+def test_chained_over_a_long_burst_beats_hold_and_var_on_a_repeated_motion(misses):
+    # the motion without pauses: from inside a pause, a window of 5 still commands cannot say
+    # when the operator moves on, and a chain of MotionMatch forecasts stays there like Hold
+    # (measured on dwell=15: bursts starting in a pause, MotionMatch ~ Hold > VAR)
+    segments = pick_and_place(7, dwell=0)
+    train, test = segments[:6], segments[6]
+    models = {"mm": MotionMatch().fit(train), "hold": Hold().fit(train),
+              "var": VAR(lags=5).fit(train)}
+    errors = {name: [] for name in models}
+    for start in (20, 50, 80, 110):  # inside the held-out segment's motions
+        if start + misses > len(test):
+            continue
+        for name, model in models.items():
+            errors[name].append(chained_error(model, test, start, misses))
+    mean = {name: float(np.mean(e)) for name, e in errors.items()}
+    # measured (seed 0): MotionMatch 0.010 / 0.012 RMSE, VAR(5) 0.059 / 0.048, Hold 0.39 /
+    # 0.63 over 50 / 100 misses
+    assert mean["mm"] < 0.5 * mean["var"], mean
+    assert mean["mm"] < 0.1 * mean["hold"], mean
+
+
+def test_never_reads_across_a_segment_end():
+    # segment A ramps up at 0.01 a step and ends at 1; segment B holds at 5: a window that
+    # read across A's end would forecast a jump of about 4
+    ramp = np.linspace(0.0, 1.0, 101)[:, None] * np.ones((1, 2))
+    held = np.full((40, 2), 5.0)
+    for k in (1, 4):
+        model = MotionMatch(lags=3, k=k).fit([ramp, held])
+        assert np.all(model.last_ + 1 < model.stop_)
+        assert model.stop_.max() <= len(model.commands_)
+        # A's last window (rows 98..100) has no future in A: it is not indexed
+        assert 100 not in set(model.last_.tolist())
+        forecast = model.predict(ramp, 5)
+        expected = ramp[-1] + 0.01 * np.arange(1, 6)[:, None]
+        np.testing.assert_allclose(forecast, expected, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_one_step_form_equals_the_batch_form(engine):
+    segments = pick_and_place(6, seed=3)
+    model = MotionMatch().fit(segments[:5])
+    model.query_engine = engine
+    q = np.vstack([segments[5]] * 3)
+    n = len(q)
+    rng = np.random.default_rng(11)
+    delays = np.full(n, 0.001)
+    for start in rng.choice(np.arange(10, n - 60), size=12, replace=False):
+        delays[start:start + rng.integers(1, 50)] = np.inf
+    delays[rng.random(n) < 0.05] = np.inf  # and scattered single misses
+    batch = simulate_detailed(q, delays, model, 0.01, engine="python")
+    # the one-step form: one _predict_next per missed slot, in slot order, on the executed chain
+    executed = q.copy()
+    for i in np.flatnonzero(delays > 0.01):
+        executed[i] = executed[i - 1] if i < model.lags else model._predict_next(
+            executed[i - model.lags:i])
+    np.testing.assert_array_equal(batch.executed, executed)
+    # the public predict() chains the same way
+    start = int(np.flatnonzero(delays[100:] > 0.01)[0]) + 100
+    length = int(np.argmax(delays[start:] <= 0.01))
+    np.testing.assert_array_equal(model.predict(executed[:start], length),
+                                  executed[start:start + length])
+
+
+@pytest.mark.skipif(len(ENGINES) < 2, reason="numba is not installed: one engine only")
+def test_query_engines_agree():
+    segments = pick_and_place(6, seed=5)
+    model = MotionMatch().fit(segments[:5])
+    windows = np.stack([segments[5][s - 5:s] for s in range(5, len(segments[5]))])
+    out = {}
+    for engine in ENGINES:
+        model.query_engine = engine
+        out[engine] = (model.predict_batch(windows, 3),
+                       np.stack([model.forecast_spread(w) for w in windows[::7]]))
+    np.testing.assert_allclose(out["numba"][0], out["scipy"][0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out["numba"][1], out["scipy"][1], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_spread(engine):
+    segments = pick_and_place(6, seed=2)
+    model = MotionMatch(k=6).fit(segments[:5])
+    model.query_engine = engine
+    history = segments[5][:100]
+    forecast, spread = model.predict_with_spread(history)
+    np.testing.assert_array_equal(forecast, model.predict(history)[0])
+    np.testing.assert_array_equal(spread, model.forecast_spread(history))
+    assert spread.shape == (3,) and np.all(spread >= 0) and np.all(np.isfinite(spread))
+    # by hand: the weighted standard deviation of the k neighbours' moves
+    key = model._keys(history[None, -5:])
+    dist, index = model._tree.query(key, k=6)
+    weight = 1.0 / (dist[0] + model.eps)
+    weight /= weight.sum()
+    moves = model._moves[index[0]]
+    mean = weight @ moves
+    np.testing.assert_allclose(forecast, history[-1] + mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(spread, np.sqrt(weight @ (moves - mean) ** 2), rtol=0, atol=1e-12)
+    # one motion repeated without noise: every neighbour agrees on a held pose
+    still = MotionMatch(k=3).fit(np.zeros((50, 2)))
+    np.testing.assert_array_equal(still.forecast_spread(np.zeros((5, 2))), np.zeros(2))
+    # models without a spread say None
+    assert VAR(lags=3).fit(smooth_stream(300)).forecast_spread(smooth_stream(300)[:10]) is None
+
+
+def test_exact_match_dominates():
+    y = smooth_stream(600, d=3)
+    model = MotionMatch(k=8).fit(y)
+    # a training window's forecast is its own next command (up to the other weights' 1e-9)
+    np.testing.assert_allclose(model.predict(y[:300])[0], y[300], rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"k": 0}, "'k' must be an int >= 1, got 0"),
+    ({"k": True}, "'k' must be an int >= 1, got True"),
+    ({"k": 2.5}, "'k' must be an int >= 1, got 2.5"),
+    ({"lags": 0}, "'lags' must be an int >= 1, got 0"),
+    ({"eps": 0.0}, "'eps' must be a finite number > 0, got 0.0"),
+    ({"eps": float("inf")}, "'eps' must be a finite number > 0, got inf"),
+])
+def test_bad_parameters_name_field_and_value(kwargs, message):
+    with pytest.raises(ConfigError) as info:
+        MotionMatch(**kwargs).fit(smooth_stream(200))
+    assert str(info.value) == message
+
+
+def test_too_little_training_data_names_k():
+    with pytest.raises(ConfigError, match=r"'k' is 8 but the training data give only 3 windows"):
+        MotionMatch(lags=5, k=8).fit(smooth_stream(8))
+    model = MotionMatch(lags=5, k=3).fit(smooth_stream(8))  # 3 windows: k = 3 fits
+    assert len(model.last_) == 3
+    with pytest.raises(DataError, match="at least 7 rows"):  # the contract's own check
+        MotionMatch(lags=5, k=1).fit(smooth_stream(6))
+
+
+def test_bad_query_engine():
+    model = MotionMatch(k=2).fit(smooth_stream(100))
+    model.query_engine = "faiss"
+    with pytest.raises(ConfigError, match="'query_engine' must be one of"):
+        model.predict(smooth_stream(100)[:10])
+
+
+def test_lags_one_has_no_velocity_key():
+    y = smooth_stream(300, d=2)
+    model = MotionMatch(lags=1, k=2).fit(y)
+    assert model.scale_.shape == (2,)
+    assert model.predict(y[:40], 3).shape == (3, 2)
+
+
+def test_saved_model_rebuilds_the_tree_and_refuses_a_crossing_future(tmp_path):
+    segments = pick_and_place(4, seed=9)
+    model = MotionMatch(k=4).fit(segments[:3])
+    path = model.save(tmp_path / "mm.npz")
+    with np.load(path, allow_pickle=False) as archive:
+        arrays = dict(archive)
+    assert {"state_commands_", "state_last_", "state_stop_", "state_scale_"} <= set(arrays)
+    loaded = load_forecaster(path)
+    for engine in ENGINES:
+        loaded.query_engine = model.query_engine = engine
+        np.testing.assert_array_equal(loaded.predict(segments[3][:80], 30),
+                                      model.predict(segments[3][:80], 30))
+    # a window whose future would leave its segment is refused
+    stop = arrays["state_stop_"].copy()
+    stop[0] = arrays["state_last_"][0] + 1
+    np.savez(tmp_path / "bad.npz", **{**arrays, "state_stop_": stop})
+    with pytest.raises(DataError, match="future would leave its segment"):
+        load_forecaster(tmp_path / "bad.npz")
