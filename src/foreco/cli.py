@@ -277,9 +277,21 @@ def _channel(args: argparse.Namespace) -> int:
     from foreco.experiments.channel_report import (ChannelScenario, run_channel_report,
                                                    run_trace_report)
 
+    if args.backend not in ("model", "ns3"):
+        raise ValueError(f"'--backend' must be 'model' or 'ns3', got {args.backend!r}")
+    if args.backend == "model" and (args.trace_out or args.ns3_mode or args.duration_s is not None):
+        raise ValueError("'--trace-out', '--ns3-mode' and '--duration-s' apply to "
+                         "'--backend ns3'")
     if args.trace:
+        if args.backend == "ns3":
+            raise ValueError("'--trace' summarises a recorded trace: leave out '--backend ns3'")
         deadline = None if args.deadline_ms is None else args.deadline_ms / 1e3
         run_trace_report(args.trace, deadline, args.trace_unit)
+        return 0
+    if args.backend == "ns3":
+        from foreco.experiments.channel_report import run_ns3_report
+
+        run_ns3_report(args)
         return 0
     scenario = ChannelScenario(
         profile=args.profile, n_stations=args.stations, p_if=args.p_if,
@@ -788,7 +800,7 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--transport-ms", type=float, default=0.0, help="transport delay D [ms]")
     channel.add_argument("--deadline-ms", type=float, help="deadline (default: one period)")
     channel.add_argument("--shared-queue", action="store_true", help="all robots share the AP queue")
-    channel.add_argument("--service", choices=("exact", "hexp"), default="hexp",
+    channel.add_argument("--service", choices=("exact", "hexp"), default="exact",
                          help="AP service law: exact (backoff counters drawn) or hexp (the paper's)")
     channel.add_argument("--allow-overload", action="store_true",
                          help="offered load above capacity: the saturated solution instead of "
@@ -799,6 +811,15 @@ def build_parser() -> argparse.ArgumentParser:
     channel.add_argument("--no-figure", action="store_true")
     channel.add_argument("--trace", help="summarise a recorded send/receive CSV trace instead")
     channel.add_argument("--trace-unit", default="s", help="time unit of the trace: s|ms|us|ns")
+    channel.add_argument("--backend", default="model",
+                         help="model (default: the analytical model + AP queue) | ns3 (simulate "
+                              "the scenario in ns-3: pip install 'foreco[ns3]')")
+    channel.add_argument("--ns3-mode", help="ns3 backend: forced (always back off, as the model; "
+                                            "default) | stock (ns-3's own DCF)")
+    channel.add_argument("--duration-s", type=float,
+                         help="ns3 backend: simulated seconds (default 10, warm-up 0.5 s)")
+    channel.add_argument("--trace-out", help="ns3 backend: write station 0's send/receive CSV "
+                                             "trace here (+ FILE.json with the scenario)")
     channel.set_defaults(func=_channel)
 
     sweep = sub.add_parser("sweep", help="interference sweep: RMSE heatmaps over interference "

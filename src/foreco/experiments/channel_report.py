@@ -36,7 +36,7 @@ class ChannelScenario:
     #: offered load above capacity: the saturated solution instead of a CapacityError
     allow_overload: bool = False
     #: the AP's service-time law: "exact" (backoff counters drawn) or "hexp" (the paper's)
-    service: str = "hexp"
+    service: str = "exact"
 
     def __post_init__(self) -> None:
         for name in ("t_if_s", "period_s"):
@@ -161,3 +161,54 @@ def run_channel_report(scenario: ChannelScenario, output_dir: str | Path | None 
         print("note: matplotlib is not installed, no figure (pip install 'foreco[plot]')", file=out)
     print(f"results: {folder / 'channel.json'}", file=out)
     return folder
+
+
+def run_ns3_report(args: Any, out=None) -> Any:
+    """``foreco channel --backend ns3``: the scenario simulated in ns-3 (every flag checked
+    before ns-3 is imported), the delay summary of all stations' frames, ns-3's per-attempt
+    failure and a_j, and station 0's trace with ``--trace-out``."""
+    from foreco.channel.ns3_backend import check_ns3_args, ns3_available, run_ns3, write_trace
+    from foreco.fileio import check_output_file
+
+    out = sys.stdout if out is None else out
+    mode = args.ns3_mode or "forced"
+    if mode not in ("forced", "stock"):
+        raise ConfigError(f"'--ns3-mode' must be 'forced' or 'stock', got {mode!r}")
+    for flag, value, default in (("--load", args.load, 1.0),
+                                 ("--shared-queue", args.shared_queue, False),
+                                 ("--allow-overload", args.allow_overload, False)):
+        if value != default:
+            raise ConfigError(f"'{flag}' is not simulated by '--backend ns3'")
+    duration = 10.0 if args.duration_s is None else args.duration_s
+    flags = {"profile": "--profile", "n_stations": "--stations", "p_if": "--p-if",
+             "t_if_s": "--t-if-ms", "duration_s": "--duration-s", "period_s": "--period-ms",
+             "queue_size": "--queue-size", "transport_delay_s": "--transport-ms",
+             "seed": "--seed", "deadline_s": "--deadline-ms"}
+    kwargs = dict(profile=args.profile, n_stations=args.stations, p_if=args.p_if,
+                  t_if_s=args.t_if_ms / 1e3, duration_s=duration, period_s=args.period_ms / 1e3,
+                  queue_size=args.queue_size, transport_delay_s=args.transport_ms / 1e3,
+                  mode=mode, seed=args.seed,
+                  deadline_s=None if args.deadline_ms is None else args.deadline_ms / 1e3)
+    try:
+        check_ns3_args(**kwargs)
+    except ConfigError as exc:   # name the flag, not the keyword
+        text = str(exc)
+        for name, flag in flags.items():
+            text = text.replace(f"'{name}'", f"'{flag}'")
+        raise ConfigError(text) from None
+    if args.trace_out:
+        check_output_file(args.trace_out, "--trace-out")
+    ok, why = ns3_available()
+    if not ok:
+        raise ConfigError(f"'--backend ns3': {why}")
+    result = run_ns3(**kwargs)
+    stats = delay_statistics(result.delay_s, result.deadline_s)
+    print(result.to_text(), file=out)
+    print(f"\ndelays of all {result.n_stations} stations' frames ({result.n_frames} frames, "
+          f"Q = {result.queue_size}, D = {result.transport_delay_s * 1e3:g} ms), "
+          f"{result.wall_s:.1f} s of ns-3:", file=out)
+    print(delay_text(stats, result.deadline_s), file=out)
+    if args.trace_out:
+        path = write_trace(result, args.trace_out, station=0)
+        print(f"trace (station 0): {path} (+ {path}.json)", file=out)
+    return result
