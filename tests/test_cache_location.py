@@ -61,9 +61,9 @@ def test_sweep_default_cache_is_the_user_folder_and_not_hashed():
 
     assert SweepSpec().cache_dir is None
     # cache_dir is not science: the default sweep's hash is what it was before the move
-    assert spec_hash(SweepSpec()) == "ab9f99f77ec3"
-    assert spec_hash(quick_spec()) == "a48d33b477b6"
-    assert spec_hash(dataclasses.replace(SweepSpec(), cache_dir="/somewhere")) == "ab9f99f77ec3"
+    assert spec_hash(SweepSpec()) == "e55d188064d2"
+    assert spec_hash(quick_spec()) == "6b44a08b6c9d"
+    assert spec_hash(dataclasses.replace(SweepSpec(), cache_dir="/somewhere")) == "e55d188064d2"
 
 
 def test_datasets_module_does_not_resolve_at_import():

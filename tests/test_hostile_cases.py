@@ -79,6 +79,17 @@ def _toml(tmp: Path, text: str) -> Path:
     return path
 
 
+def _traces_missing_a_cell(tmp: Path) -> Path:
+    """A ``--quick`` config whose trace folder has a trace for one of its 8 cells only."""
+    from foreco.channel.trace import write_trace_manifest
+
+    folder = tmp / "traces"
+    folder.mkdir()
+    (folder / "t.csv").write_text("send_time,recv_time\n0,0.001\n0.02,0.021\n")
+    write_trace_manifest(folder, [(5, 1e-3, 0.1, "t.csv")])
+    return _toml(tmp, f"delay_traces = '{folder}'\n")
+
+
 def _binary(tmp: Path, name: str) -> Path:
     path = tmp / name
     path.write_bytes(b"\xff\xfe\x00\x81garbage\x00")
@@ -175,6 +186,14 @@ CASES: list[Case] = [
     Case("sweep --workers -2",
          lambda t: ["sweep", "--quick", "--workers", "-2", "--output-dir", str(t / "s")], 2,
          "'--workers' must be >= 1, got -2"),
+    Case("sweep config delay_traces is not a folder",
+         lambda t: ["sweep", "--quick", "--config", str(_toml(t, "delay_traces = 'nowhere'\n")),
+                    "--output-dir", str(t / "s")], 2,
+         "sweep.delay_traces = 'nowhere': trace folder 'nowhere' does not exist"),
+    Case("sweep config delay_traces without a trace for every cell",
+         lambda t: ["sweep", "--quick", "--config", str(_traces_missing_a_cell(t)),
+                    "--output-dir", str(t / "s")], 2,
+         "has no trace for cell (robots=5, t_if_s=0.001, p_if=0.6) (7 of the grid's 8 cells"),
     Case("demo config runs = true",
          lambda t: ["demo", "--config", str(_toml(t, "[controlled]\nruns = true\n"))], 2,
          "'runs' must be a number, got True"),

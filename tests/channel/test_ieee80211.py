@@ -281,8 +281,59 @@ def test_burst_ramp_lowers_the_late_stage_failures_towards_the_monte_carlo():
 def test_refuses_above_the_measured_utilisation_threshold():
     from foreco.channel.ieee80211 import MAX_UTILISATION
 
-    sol = ieee80211_model(n_stations=25, p_if=0.9, t_if_slots=111, allow_overload=True)
+    sol = ieee80211_model(n_stations=20, p_if=0.9, t_if_slots=111, allow_overload=True)
     assert MAX_UTILISATION < sol.utilisation < 1.0
     with pytest.raises(CapacityError, match=r"utilisation 0\.\d+ is above 0\.75.*allow_overload"):
-        ieee80211_model(n_stations=25, p_if=0.9, t_if_slots=111)
-    assert ieee80211_model(n_stations=20, p_if=0.9, t_if_slots=111).utilisation < 0.75
+        ieee80211_model(n_stations=20, p_if=0.9, t_if_slots=111)
+    assert ieee80211_model(n_stations=15, p_if=0.9, t_if_slots=111).utilisation < 0.75
+
+
+def test_the_decrement_walk_is_the_time_rule_when_both_states_decrement_alike():
+    # equal decrement durations: the walk through fresh windows must give what folding the
+    # backoff modulo the window gives (same masses, same time moments, p_if of them active)
+    from foreco.channel.ieee80211_chain import _advance, _advance_walk, _env, _gap, _grid
+    from foreco.channel.profiles import get_profile
+
+    prof = get_profile("802.11g")
+    rng = np.random.default_rng(0)
+    for t_if, window in ((1111, 1024), (111, 256), (11, 1024)):
+        grid = _grid(prof, t_if)
+        mu = rng.random(grid.bins) / grid.bins
+        nu = mu * rng.random(grid.bins) * 1e-3
+        gap = _gap(prof, grid, window, _env(0.003, 25, prof))
+        same, fresh, same_t, fresh_t = _advance(mu, nu, gap)
+        w_same, w_same_t, w_fresh, w_fresh_t = _advance_walk(mu, nu, gap, grid.dt, prof.data_s,
+                                                             0.3, (1.0, 1.0))
+        assert np.allclose(w_same, same, rtol=0, atol=1e-15)
+        assert np.allclose(w_same_t, same_t, rtol=0, atol=1e-18)
+        assert np.allclose(w_fresh[0] + w_fresh[1], fresh, rtol=1e-3, atol=1e-12)
+        assert w_fresh[0].sum() / fresh.sum() == pytest.approx(0.3, rel=1e-9)
+        assert (w_fresh_t[0] + w_fresh_t[1]).sum() == pytest.approx(fresh_t.sum(), rel=5e-3)
+
+
+def test_a_long_backoff_ends_in_an_active_window_by_the_decrement_weighted_share():
+    # active windows decrement twice as slowly: a backoff spanning many windows ends in an
+    # active one with p / 2 / (p / 2 + (1 - p)), not with p
+    from foreco.channel.ieee80211_chain import _advance_walk, _env, _gap, _grid
+    from foreco.channel.profiles import get_profile
+
+    prof = get_profile("802.11g")
+    grid = _grid(prof, 11)                      # 0.1 ms windows, a 1024-window backoff spans ~100
+    mu = np.zeros(grid.bins)
+    mu[0] = 1.0
+    gap = _gap(prof, grid, 1024, _env(0.003, 25, prof))
+    p = 0.3
+    # start window inactive; active windows hold half as many decrements
+    _, _, fresh, _ = _advance_walk(mu, mu * 0, gap, grid.dt, prof.data_s, p, (2.0, 1.0))
+    share = fresh[0].sum() / (fresh[0].sum() + fresh[1].sum())
+    assert share == pytest.approx(p / 2 / (p / 2 + 1 - p), rel=0.02)
+
+
+def test_the_crossing_rule_is_an_option_and_named_in_errors():
+    new = ieee80211_model(n_stations=25, p_if=0.3, t_if_slots=1111)
+    old = ieee80211_model(n_stations=25, p_if=0.3, t_if_slots=1111, crossing="time",
+                          burst_ramp=False)
+    # the walk and the ramp lower the loss at many stations (measured Monte Carlo: 0.0247)
+    assert new.loss_probability < 0.8 * old.loss_probability
+    with pytest.raises(ConfigError, match="'crossing'"):
+        ieee80211_model(n_stations=5, p_if=0.3, t_if_slots=111, crossing="slots")

@@ -20,7 +20,8 @@ def test_air_times_round_to_whole_ofdm_symbols():
     assert IEEE80211G.data_s == pytest.approx(20e-6 + 6 * 4e-6)
     # ACK at 24 Mb/s = 96 bits per symbol: 16 + 112 + 6 = 134 bits -> 2 symbols
     assert IEEE80211G.ack_s == pytest.approx(20e-6 + 2 * 4e-6)
-    assert IEEE80211G.success_s == pytest.approx(28e-6 + 44e-6 + 10e-6 + 28e-6)
+    # DIFS + data + SIFS + ACK, each frame followed by the 6 us signal extension
+    assert IEEE80211G.success_s == pytest.approx(28e-6 + 50e-6 + 10e-6 + 34e-6)
     assert IEEE80211N.data_s > IEEE80211G.data_s  # longer HT preamble outweighs the rate
 
 
@@ -46,12 +47,12 @@ def test_unknown_profile_lists_the_valid_ones():
         get_profile("802.11ax")
 
 
-def test_signal_extension_is_an_option_in_ts_and_tc_not_in_the_data():
+def test_signal_extension_is_in_ts_and_tc_not_in_the_data():
     # 802.11g: data 44 + 6 us and ACK 28 + 6 us busy (IEEE 802.11-2020 cl. 18 aSignalExtension)
-    assert IEEE80211G.signal_extension_s == 0.0              # off until the figures are redone
-    erp = IEEE80211G.replace(signal_extension_s=6e-6)
-    assert erp.data_s == pytest.approx(44e-6) == IEEE80211G.data_s   # what the interferer hits
-    assert erp.success_s - IEEE80211G.success_s == pytest.approx(12e-6)
-    assert erp.collision_s - IEEE80211G.collision_s == pytest.approx(12e-6)
+    assert IEEE80211G.signal_extension_s == 6e-6 == IEEE80211N.signal_extension_s
+    bare = IEEE80211G.replace(signal_extension_s=0.0)          # a 5 GHz-like profile
+    assert bare.data_s == pytest.approx(44e-6) == IEEE80211G.data_s   # what the interferer hits
+    assert IEEE80211G.success_s - bare.success_s == pytest.approx(12e-6)
+    assert IEEE80211G.collision_s - bare.collision_s == pytest.approx(12e-6)
     with pytest.raises(ConfigError, match="signal_extension_s"):
         IEEE80211G.replace(signal_extension_s=-1e-6)

@@ -305,12 +305,12 @@ def test_sweep_and_channel_scenario_carry_the_option():
     from foreco.experiments.channel_report import ChannelScenario
     from foreco.experiments.sweep import SweepSpec, spec_hash
 
-    # the default stays the paper's law until the documented figures are regenerated
-    assert SweepSpec().service == "hexp" and ChannelScenario().service == "hexp"
+    # the exact law is the default everywhere; the paper's stays an option with its own hash
+    assert SweepSpec().service == "exact" and ChannelScenario().service == "exact"
     from foreco.channel.queue import DEFAULT_SERVICE, service_law
-    assert DEFAULT_SERVICE == "hexp" and isinstance(service_law(model("short")), ServiceMixture)
-    assert spec_hash(SweepSpec()) == "ab9f99f77ec3"      # the documented sweep, unchanged
-    assert spec_hash(SweepSpec()) != spec_hash(dataclasses.replace(SweepSpec(), service="exact"))
+    assert DEFAULT_SERVICE == "exact" and isinstance(service_law(model("short")), ExactService)
+    assert spec_hash(SweepSpec()) == "e55d188064d2"      # the documented sweep (docs/results.md)
+    assert spec_hash(SweepSpec()) != spec_hash(dataclasses.replace(SweepSpec(), service="hexp"))
     with pytest.raises(ConfigError, match="sweep.service"):
         SweepSpec(service="gamma")
     with pytest.raises(ConfigError, match="'service'"):

@@ -46,11 +46,11 @@ def assert_loss_matches_the_model(analysis: dict, n: int, z: float = 4.0) -> Non
 
 
 def test_lost_fraction_is_the_model_loss_within_binomial_error():
-    """At a load where the retry limit loses ~4.5 % of the commands, 4 standard errors are
-    ~13 % of p: a loss off by a fifth, or none at all, fails."""
-    scenario = ChannelScenario(n_stations=25, p_if=0.3, t_if_s=0.01, n_commands=20_000, seed=3)
+    """At a load where the retry limit loses ~2.5 % of the commands, 4 standard errors over
+    50,000 commands are ~11 % of p: a loss off by a fifth, or none at all, fails."""
+    scenario = ChannelScenario(n_stations=25, p_if=0.3, t_if_s=0.01, n_commands=50_000, seed=3)
     a = analyse_channel(scenario)
-    assert a["model"].loss_probability > 0.03
+    assert a["model"].loss_probability > 0.02
     assert_loss_matches_the_model(a, scenario.n_commands)
     np.testing.assert_allclose(a["lost_fraction"], np.mean(np.isinf(a["delays_s"])))
 

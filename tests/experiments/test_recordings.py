@@ -139,14 +139,14 @@ def test_accuracy_origins_inside_segments_and_a_multi_segment_train():
 # sweep
 # ---------------------------------------------------------------------------------------------
 def test_default_sweep_hash_is_unchanged():
-    """The default spec and the quick preset keep the hashes they had before recordings (with
-    the policies they had then, hold and var); the default now also runs var+fade and
-    var+auto (issue 13), which is a new spec."""
+    """The hashes of the default spec and the quick preset (also with the policies of the
+    first release, hold and var) are what docs/results.md cites; they changed with the
+    channel model's revision 2 (issue 15), which changes every delay."""
     old = sw.SweepSpec(policies=("hold", "var"))
-    assert sw.spec_hash(old) == "859f6e89a544"
-    assert sw.spec_hash(sw.quick_spec(old)) == "c4da447caca6"
-    assert sw.spec_hash(sw.SweepSpec()) == "ab9f99f77ec3"
-    assert sw.spec_hash(sw.quick_spec()) == "a48d33b477b6"
+    assert sw.spec_hash(old) == "de735a981f0f"
+    assert sw.spec_hash(sw.quick_spec(old)) == "8245c29815d8"
+    assert sw.spec_hash(sw.SweepSpec()) == "e55d188064d2"
+    assert sw.spec_hash(sw.quick_spec()) == "6b44a08b6c9d"
     assert sw.spec_hash(sw.SweepSpec(period_s=0.02)) == sw.spec_hash(sw.SweepSpec())
 
 

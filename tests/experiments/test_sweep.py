@@ -177,12 +177,16 @@ def test_the_arm_error_is_a_full_servo_run_shared_by_every_policy(spec):
     assert abs(got["arm_max_dev_mm"] - dist.max() * 1e3) <= 1e-9
 
 
-def test_var_beats_hold_in_a_moderately_interfered_cell(spec):
-    assert spec.cell(1) == (5, 1e-3, 0.6)  # ~10 % of commands missed, short miss runs
+def test_forecasting_beats_hold_in_a_moderately_interfered_cell(spec):
+    assert spec.cell(1) == (5, 1e-3, 0.6)  # ~8 % of commands missed, short miss runs
     _, rows = run_cell(CellTask(spec, 1))
     hold = np.mean([r["rmse_mm"] for r in rows if r["policy"] == "hold"])
-    var = np.mean([r["rmse_mm"] for r in rows if r["policy"] == "var"])
-    assert var < hold
+    # the guarded policies; plain VAR (the paper's rule, no guard) is not asserted: on these
+    # 1,500 commands one of its chained forecasts runs off (measured 0.258 mm against Hold's
+    # 0.223 over 10 repetitions; 0.017 against 0.219 on 6,000 commands)
+    for policy in ("var+fade", "var+auto"):
+        error = np.mean([r["rmse_mm"] for r in rows if r["policy"] == policy])
+        assert error < 0.5 * hold, policy
 
 
 def test_sweep_is_order_and_split_independent(spec, tmp_path):

@@ -9,9 +9,11 @@ from foreco.channel.profiles import IEEE80211G, IEEE80211N, PROFILES, PhyProfile
 
 __all__ += ["IEEE80211G", "IEEE80211N", "PROFILES", "PhyProfile", "get_profile"]
 
-from foreco.channel.trace import DelayTrace, load_delay_trace, trace_delays
+from foreco.channel.trace import (DelayTrace, load_delay_trace, read_trace_manifest,
+                                  trace_delays, write_trace_manifest)
 
-__all__ += ["DelayTrace", "load_delay_trace", "trace_delays"]
+__all__ += ["DelayTrace", "load_delay_trace", "read_trace_manifest", "trace_delays",
+            "write_trace_manifest"]
 
 from foreco.channel.queue import (
     ServiceMixture,

@@ -54,6 +54,14 @@ __all__ = [
 ]
 
 
+#: how a backoff that outlasts its interferer window is timed in the windows after it
+CROSSINGS = ("decrements", "time")
+#: the defaults' revision, in every sweep's config hash: 1 = before issue 15 (time crossing,
+#: no burst ramp, no signal extension); 2 = decrements crossing, burst ramp, the 2.4 GHz
+#: signal extension (docs/channel_model.md)
+MODEL_REVISION = 2
+
+
 class ConvergenceError(ForecoError, RuntimeError):
     """The fixed point of the 802.11 model did not converge; the message gives the numbers."""
 
@@ -310,6 +318,7 @@ class _Problem:
     rate: float       # offered frames per second per station
     grid: _Grid
     ramp: "tuple[float, ...] | None" = None   # per-stage active-burst rate (_burst_ramp)
+    crossing: str = "decrements"   # how a backoff crosses into fresh windows (_chain)
 
     def chain(self, envs: tuple[_Env, _Env]) -> _Chain:
         if self.p_if <= 0.0 or self.p_if >= 1.0:
@@ -317,7 +326,7 @@ class _Problem:
         active = None
         if self.ramp is not None:
             active = [_env(envs[0].tau * x, self.n, self.prof) for x in self.ramp]
-        return _chain(self.prof, self.p_if, self.grid, envs, active)
+        return _chain(self.prof, self.p_if, self.grid, envs, active, self.crossing)
 
     def served_rate(self, ch: _Chain) -> float:
         """Frames per second a station gets through: the offered rate, or 1 / E[S]."""
@@ -403,7 +412,7 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
                     period_s: float = 0.02, *, t_if_s: float | None = None,
                     tol: float = 1e-12, max_iter: int = 200,
                     allow_overload: bool = False,
-                    burst_ramp: bool = False) -> Ieee80211Solution:
+                    burst_ramp: bool = True, crossing: str = "decrements") -> Ieee80211Solution:
     """Solve the 802.11 DCF model with periodic traffic and an on-off interferer.
 
     Each of ``n_stations`` stations sends ``load`` frames per ``period_s`` (50 Hz by default)
@@ -438,9 +447,14 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     burst_ramp : bool
         Let a frame's later backoff stages inside an active burst see the others' retries
         pile up (the rate at the burst age where that stage runs, not the burst average;
-        docs/channel_model.md, "The others' retries pile up in a burst"). ``False`` (the
-        default until the documented figures are regenerated with it, issue 15) gives the plain
-        mean field (it overestimates the loss with many stations).
+        docs/channel_model.md, "The others' retries pile up in a burst"). True (default):
+        the loss with 10 ms windows within 10 % of the Monte Carlo; it is too strong for 1 ms
+        windows (13 to 23 % too few losses at p_if 0.5). ``False`` gives the plain mean field.
+    crossing : {"decrements", "time"}
+        How a backoff that outlasts its interferer window is followed into the next windows:
+        counted in decrements, each window at its own decrement duration (default), or timed
+        at the start window's (revision 1; docs/channel_model.md, "The interferer, followed
+        across retransmissions").
 
     Returns
     -------
@@ -475,7 +489,9 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     if not isinstance(burst_ramp, bool):
         raise ConfigError(f"'burst_ramp' must be a bool, got {burst_ramp!r}")
 
-    pb = _Problem(prof, n, pif, slots, ld / period, _grid(prof, slots))
+    if crossing not in CROSSINGS:
+        raise ConfigError(f"'crossing' must be one of {CROSSINGS}, got {crossing!r}")
+    pb = _Problem(prof, n, pif, slots, ld / period, _grid(prof, slots), crossing=crossing)
     taus, evals, res = _solve(pb, tol_, iters)
     if burst_ramp and 0.0 < pif < 1.0:
         # the ramp from the mean-field solution, then the fixed point again with it

@@ -98,6 +98,7 @@ class _Gap:
     tail: np.ndarray
     head_t: np.ndarray
     tail_t: np.ndarray
+    pmf: "np.ndarray | None" = None    # the whole law, unfolded (bins from the end of data)
 
 
 def _split(x: float, n: int) -> np.ndarray:
@@ -154,7 +155,7 @@ def _gap(prof: PhyProfile, grid: _Grid, window: int, env: _Env) -> _Gap:
     pad = (-n) % m if n > m else 0
     tail = np.concatenate([pmf[m:], np.zeros(pad)]).reshape(-1, m).sum(axis=0)
     tail_t = np.concatenate([pmf_t[m:], np.zeros(pad)]).reshape(-1, m).sum(axis=0)
-    return _Gap(head, tail, head_t, tail_t)
+    return _Gap(head, tail, head_t, tail_t, pmf)
 
 
 def _lin_conv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -176,7 +177,8 @@ def _circ_conv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _advance(mu: np.ndarray, nu: np.ndarray, gap: _Gap) -> tuple[np.ndarray, ...]:
-    """Push end-of-data phases through one gap.
+    """Push end-of-data phases through one gap, every later window fresh and timed like the
+    first (the interferer's state does not change the decrement rate).
 
     Returns the starts in the same window and in fresh windows (by phase), masses and time
     moments: ``(same_mu, fresh_mu, same_nu, fresh_nu)``.
@@ -196,6 +198,127 @@ def _advance(mu: np.ndarray, nu: np.ndarray, gap: _Gap) -> tuple[np.ndarray, ...
     s_nu = s1 + s2
     f_nu = f1 + f2 + _circ_conv(nu, gap.tail) + _circ_conv(mu, gap.tail_t)
     return tuple(np.maximum(v, 0.0) for v in (s_mu, f_mu, s_nu, f_nu))
+
+
+# -- a backoff that outlasts its window: fresh windows counted in decrements ------------------
+#: window lengths (in bins of one window) followed exactly before the renewal density is
+#: taken at its limit; a fixed span, so that the model stays a smooth function of tau
+_RENEWAL_SPAN = 128
+
+
+def _renewal(lengths: tuple[float, float], p_if: float, size: int,
+             m: int) -> tuple[np.ndarray, ...]:
+    """Window starts of the fresh windows a long backoff crosses, on a grid of ``size`` bins.
+
+    Measured in the decrements of the backoff (bins of the start window's time), an active
+    window is ``lengths[0]`` bins long and an inactive one ``lengths[1]``; each is active with
+    probability ``p_if``. ``h[u]``: expected number of window starts at bin u (one at u = 0);
+    ``h1[u]``: the same, weighted by the number of windows before that start. Followed exactly
+    over the first ``_RENEWAL_SPAN * m`` bins (``m`` the bins of one window), at their renewal
+    limits beyond (``1 / E[L]`` and ``u / E[L]^2 + c``).
+    """
+    la, li = lengths
+    weights = ((p_if, la), (1.0 - p_if, li))
+    mean_len = p_if * la + (1.0 - p_if) * li
+    exact = int(min(size, _RENEWAL_SPAN * m))
+    h = np.zeros(exact + int(math.ceil(max(la, li))) + 2)
+    h1 = np.zeros_like(h)
+    h[0] = 1.0
+    step = max(1, int(math.floor(min(la, li))))
+    for lo in range(0, exact, step):
+        hi = min(lo + step, exact)
+        for share, length in weights:
+            if share <= 0.0:
+                continue
+            whole = int(math.floor(length))
+            frac = length - whole
+            for off, w in ((whole, 1.0 - frac), (whole + 1, frac)):
+                if w <= 0.0:
+                    continue
+                h[lo + off:hi + off] += share * w * h[lo:hi]
+                h1[lo + off:hi + off] += share * w * (h1[lo:hi] + h[lo:hi])
+    h, h1 = h[:exact], h1[:exact]
+    if size > exact:
+        # h1 ~ u / E[L]^2 + c; c from the last windows followed (h may still be a comb there:
+        # averaged over a fixed span of several windows)
+        tail = int(min(exact, 8 * m))
+        u_tail = np.arange(exact - tail, exact, dtype=float)
+        c = float(h1[-tail:].mean() - u_tail.mean() / mean_len ** 2)
+        u = np.arange(exact, size, dtype=float)
+        h = np.concatenate([h, np.full(size - exact, 1.0 / mean_len)])
+        h1 = np.concatenate([h1, u / mean_len ** 2 + c])
+    return h, h1
+
+
+def _correlate(h: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
+    """``out[y] = sum_u h[u] x[u + y]`` for y < ``width``."""
+    n = len(x)
+    if n == 0:
+        return np.zeros(width)
+    size = 1 << int(math.ceil(math.log2(2 * n + 1)))
+    full = np.fft.irfft(np.conj(np.fft.rfft(h[:n], size)) * np.fft.rfft(x, size), size)
+    out = np.zeros(width)
+    k = min(width, n)
+    out[:k] = full[:k]
+    return np.maximum(out, 0.0)
+
+
+def _to_phase(values: np.ndarray, length: float, m: int) -> np.ndarray:
+    """Offsets ``y`` (bins of decrement time, ``0 <= y < length``) into a window of ``length``
+    such bins, as phase bins of that window (``m`` of them): ``y m / length``, split linearly
+    between neighbours; the last offset bin holds only its fraction inside the window."""
+    y = np.arange(len(values), dtype=float)
+    inside = np.clip(length - y, 0.0, 1.0)
+    pos = np.clip((y + 0.5 * inside) * m / length - 0.5, 0.0, m - 1.0)
+    lo = np.floor(pos).astype(int)
+    fr = pos - lo
+    out = np.zeros(m + 1)
+    np.add.at(out, lo, values * inside * (1.0 - fr))
+    np.add.at(out, lo + 1, values * inside * fr)
+    out[m - 1] += out[m]
+    return out[:m]
+
+
+def _advance_walk(mu: np.ndarray, nu: np.ndarray, gap: _Gap, dt: float, data_s: float,
+                  p_if: float, ratio: tuple[float, float]) -> tuple[np.ndarray, ...]:
+    """:func:`_advance` where the fresh windows a backoff runs into decrement at their own
+    rate: an active window holds ``m / ratio[0]`` of the start window's decrement-time bins,
+    an inactive one ``m / ratio[1]`` (``ratio[e] = sigma_e / sigma_start``), so a long backoff
+    ends in an active window less often than ``p_if`` when active windows decrement slowly.
+
+    Returns ``(same_mu, same_nu, (fresh_mu_active, fresh_mu_inactive),
+    (fresh_nu_active, fresh_nu_inactive))``: the fresh starts by phase and by window state,
+    with the wall-clock elapsed time in their moments.
+    """
+    m = len(mu)
+    idx = np.arange(m)
+    full = _lin_conv(mu, gap.head)
+    s_mu = full[:m]
+    s_nu = _lin_conv(nu, gap.head)[:m] + _lin_conv(mu, gap.head_t)[:m]
+    pmf = gap.pmf
+    excess = _lin_conv(mu, pmf)[m:]                           # bins past the window's end
+    size = len(excess)
+    excess_t = (_lin_conv(nu, pmf)[m:] + dt * _lin_conv(mu * (m - idx), pmf)[m:]
+                + data_s * excess)                            # + time inside the start window
+    lengths = (m / ratio[0], m / ratio[1])
+    h, h1 = _renewal(lengths, p_if, size, m)
+    f_mu, f_nu = [], []
+    for share, length in ((p_if, lengths[0]), (1.0 - p_if, lengths[1])):
+        width = int(math.ceil(length))
+        land = share * _correlate(h, excess, width)
+        land_t = share * (_correlate(h, excess_t, width)
+                          + m * dt * _correlate(h1, excess, width))
+        mass = _to_phase(land, length, m)
+        f_mu.append(mass)
+        f_nu.append(_to_phase(land_t, length, m) + mass * idx * dt)
+    total = float(f_mu[0].sum() + f_mu[1].sum())
+    if total > 0.0:      # the grid's splits: every path lands once
+        scale = float(excess.sum()) / total
+        f_mu = [x * scale for x in f_mu]
+        f_nu = [x * scale for x in f_nu]
+    clip = lambda v: np.maximum(v, 0.0)  # noqa: E731
+    return (clip(s_mu), clip(s_nu), tuple(clip(v) for v in f_mu),
+            tuple(clip(v) for v in f_nu))
 
 
 @dataclass
@@ -251,7 +374,7 @@ def _chain_closed(prof: PhyProfile, p_if: float, envs: tuple[_Env, _Env]) -> _Ch
 
 
 def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env],
-           active: "list[_Env] | None" = None) -> _Chain:
+           active: "list[_Env] | None" = None, crossing: str = "decrements") -> _Chain:
     """Follow one frame's attempts on the phase grid (0 < p_if < 1).
 
     State between attempts: joint masses ``mu_A[v]``, ``mu_I[v]`` of "every attempt so far
@@ -276,7 +399,8 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env],
                  np.zeros(2), 0.0, 0.0, np.zeros(r))
     # attempt 0 starts at a uniform phase of a fresh window; its wait and stage-0 backoff run
     # in the environment of that window
-    fresh_mu, fresh_nu = np.full(m, 1.0 / m), np.zeros(m)
+    fresh = [np.full(m, P / m), np.full(m, Q / m)]   # starts in fresh windows, by their state
+    fresh_t = [np.zeros(m), np.zeros(m)]
     same = [np.zeros(m), np.zeros(m)]     # starts in the last window, which was active / not
     same_t = [np.zeros(m), np.zeros(m)]
     half0 = (windows[0] - 1) / 2
@@ -311,9 +435,9 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env],
             # (1) fresh start window (and, if the data spans N windows, N - 1 more)
             n_win = end // m + 1
             single = n_win == 1
-            for e, share in ((0, P), (1, Q)):
-                mass = fresh_mu * (w * share)
-                time = (fresh_nu + fresh_mu * extra[e]) * (w * share)
+            for e in (0, 1):
+                mass = fresh[e] * w
+                time = (fresh_t[e] + fresh[e] * extra[e]) * w
                 if e == 0:   # start window active: fails; last window is it or a fresh one
                     to_a = np.where(single, 1.0, P)
                     interf += mass.sum()
@@ -339,7 +463,7 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env],
             interf += float(np.dot(mass, 1.0 - clean))
             move(ph, mass, time, np.where(inside, 0.0, P), 1.0 - ok, 1)
 
-        att = (P * fresh_mu.sum() + same[0].sum(), Q * fresh_mu.sum() + same[1].sum())
+        att = (fresh[0].sum() + same[0].sum(), fresh[1].sum() + same[1].sum())
         out.reach[k] = att[0] + att[1]
         out.att_env[:, k] = att
         out.collided[k] = att[0] * act[k].p_tr + att[1] * pc[1]
@@ -353,12 +477,25 @@ def _chain(prof: PhyProfile, p_if: float, grid: _Grid, envs: tuple[_Env, _Env],
         # the backoff of stage k + 1 runs in the environment of the window it starts in
         half = (windows[k + 1] - 1) / 2
         out.dec_env += (half * new[0].sum(), half * new[1].sum())
-        sa, fa, sa_t, fa_t = _advance(new[0], new_t[0], _gap(prof, grid, windows[k + 1],
-                                                             act[k + 1]))
-        si, fi, si_t, fi_t = _advance(new[1], new_t[1], _gap(prof, grid, windows[k + 1],
-                                                             envs[1]))
-        same, same_t = [sa, si], [sa_t, si_t]
-        fresh_mu, fresh_nu = fa + fi, fa_t + fi_t
+        starts = (act[k + 1], envs[1])
+        gaps = [_gap(prof, grid, windows[k + 1], env) for env in starts]
+        if crossing == "time":
+            sa, fa, sa_t, fa_t = _advance(new[0], new_t[0], gaps[0])
+            si, fi, si_t, fi_t = _advance(new[1], new_t[1], gaps[1])
+            same, same_t = [sa, si], [sa_t, si_t]
+            fresh = [P * (fa + fi), Q * (fa + fi)]
+            fresh_t = [P * (fa_t + fi_t), Q * (fa_t + fi_t)]
+            continue
+        fresh = [np.zeros(m), np.zeros(m)]
+        fresh_t = [np.zeros(m), np.zeros(m)]
+        for e, env in enumerate(starts):
+            ratio = (act[k + 1].sigma_s / env.sigma_s, envs[1].sigma_s / env.sigma_s)
+            s_mu, s_nu, f_mu, f_nu = _advance_walk(new[e], new_t[e], gaps[e], grid.dt,
+                                                   prof.data_s, P, ratio)
+            same[e], same_t[e] = s_mu, s_nu
+            for x in (0, 1):
+                fresh[x] = fresh[x] + f_mu[x]
+                fresh_t[x] = fresh_t[x] + f_nu[x]
     return out
 
 

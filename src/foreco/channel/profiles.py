@@ -15,9 +15,8 @@ clause 19, HT: aSignalExtension 6 us in the 2.4 GHz band, 0 us at 5 GHz). It is
 ``signal_extension_s`` (6 us for both profiles here, both 2.4 GHz; 0 for a 5 GHz profile), added
 once after the data frame and once after the ACK in ``T_s`` and ``T_c`` (data 50 us, ACK 34 us
 busy for 802.11g, as ns-3 gives); it is not part of ``data_s``, the signal that the interferer
-can destroy. **The built-in profiles still default to 0** (``profile.replace(signal_extension_s=
-6e-6)`` turns it on): every documented sweep and channel figure was made without it, and the
-default changes together with their regeneration (issue 15), not before.
+can destroy. Both built-in profiles carry it (since issue 15: model revision 2); a 5 GHz
+profile would take ``profile.replace(signal_extension_s=0.0)``.
 """
 
 from __future__ import annotations
@@ -70,7 +69,7 @@ class PhyProfile:
     mac_header_bytes: int = 34
     payload_bytes: int = 100
     ack_bytes: int = 14
-    signal_extension_s: float = 0.0   # 6e-6 is the standard's 2.4 GHz value: see the note above
+    signal_extension_s: float = 0.0   # the built-in 2.4 GHz profiles set the standard's 6e-6
 
     def __post_init__(self) -> None:
         for name in ("slot_s", "sifs_s", "difs_s", "preamble_s", "ack_preamble_s",
@@ -142,10 +141,11 @@ def _ofdm_payload_s(n_bytes: int, rate_bps: float) -> float:
 
 
 #: 802.11g (ERP-OFDM), 54 Mb/s data, 24 Mb/s ACK, legacy 20 us preamble, 6 us signal extension.
-IEEE80211G = PhyProfile(name="802.11g")
+IEEE80211G = PhyProfile(name="802.11g", signal_extension_s=6e-6)
 #: 802.11n (HT mixed format, 1 spatial stream, 20 MHz, MCS 7 long GI: 65 Mb/s), 36 us preamble;
 #: the ACK goes in legacy format at 24 Mb/s.
-IEEE80211N = PhyProfile(name="802.11n", preamble_s=36e-6, data_rate_bps=65e6)
+IEEE80211N = PhyProfile(name="802.11n", preamble_s=36e-6, data_rate_bps=65e6,
+                        signal_extension_s=6e-6)
 
 PROFILES: dict[str, PhyProfile] = {p.name: p for p in (IEEE80211G, IEEE80211N)}
 

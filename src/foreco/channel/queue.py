@@ -3,8 +3,7 @@
 Commands of one robot arrive at the access point (AP) every ``period_s`` (Omega) and wait in a
 FIFO with one server, the AP's MAC. Two service laws (``service=``, :func:`service_law`):
 
-``"exact"`` (:class:`ExactService`; an option until the documented figures are regenerated
-with it, issue 15)
+``"exact"`` (:class:`ExactService`; the default, :data:`DEFAULT_SERVICE`)
     The service a frame can have: delivered after j retransmissions, ``T_s + j T_c`` plus the
     backoff counters it drew (``c_k ~ U{0..W_k - 1}`` per stage) times the model's decrement
     duration; dropped, ``R T_c`` plus every stage's counters. Sampled by a numba kernel with a
@@ -214,10 +213,9 @@ def _sample_service(mix: ServiceMixture, n: int,
 
 # --------------------------------------------------------------------------- exact service law
 _SERVICES = ("exact", "hexp")
-#: the law a model result gets when none is named. Still the paper's hyper-exponential: every
-#: documented sweep and report was made with it, and the default becomes "exact" when they are
-#: regenerated (issue 15; docs/queue.md compares the two)
-DEFAULT_SERVICE = "hexp"
+#: the law a model result gets when none is named: the service a frame can actually have (the
+#: paper's hyper-exponential, "hexp", overstates the tail; docs/queue.md compares the two)
+DEFAULT_SERVICE = "exact"
 
 
 @dataclass(frozen=True, eq=False)  # array fields: compare the arrays, not the objects

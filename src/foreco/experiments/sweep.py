@@ -29,6 +29,12 @@ segments are not simulated) and the recovery runs inside each segment, restartin
 segment's first command, never across a join; a run's metrics are over all its commands.
 ``output_dir/data.json`` and the report say which segments were used and anything left out.
 
+Recorded delays: with ``delay_traces`` (a folder whose ``manifest.json`` maps every cell to a
+send/receive trace, :func:`foreco.channel.trace.write_trace_manifest`) a repetition replays its
+cell's trace from a random start drawn from the run's seed instead of drawing from the model
+and the queue; everything after the delays is the same. Every trace is checked (there, loads,
+recorded at the sweep's period) before any work.
+
 Joint limits: the recovery core forecasts without bounds, and VAR's recursive forecast can
 diverge over bursts of hundreds of misses (mostly jammed cells); the arm executes the command
 clipped into its joint limits, and ``clipped_fraction`` reports how often that was needed.
@@ -61,8 +67,9 @@ from foreco.experiments.metrics import arm_error, longest_run
 from foreco.experiments.sweep_data import SYNTHETIC_PERIOD_S, describe_data
 # the spec, re-exported: ``sweep.SweepSpec``, ``sweep.spec_hash`` etc. as before
 from foreco.experiments.sweep_spec import (DEFAULT_LAGS, SweepSpec, _variant_model,  # noqa: F401
-                                           quick_spec, run_index, run_seed_sequence, spec_hash,
-                                           spec_json, sweep_data)
+                                           cell_trace, check_delay_traces, quick_spec,
+                                           run_index, run_seed_sequence, spec_hash, spec_json,
+                                           sweep_data)
 # the results store, re-exported: ``sweep.load_results(folder)`` etc. as before
 from foreco.experiments.sweep_store import (SPEC_METADATA_KEY, chunk_path,  # noqa: F401
                                             load_results, load_spec, pending_cells,
@@ -327,18 +334,22 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
               config_hash_: str | None = None) -> list[dict[str, Any]]:
     """Every repetition x policy of one cell of ``spec``'s grid on the data of ``ctx``.
 
-    Each repetition draws one delay sequence (802.11 model and AP queue at ``ctx.period_s``)
-    over the test segments end to end; each policy runs inside every segment (see the module
-    docstring). ``config_hash_`` tags the rows (default :func:`spec_hash`).
+    Each repetition draws one delay sequence (802.11 model and AP queue at ``ctx.period_s``;
+    with ``spec.delay_traces``, the cell's recorded trace replayed from a start drawn from the
+    run's seed) over the test segments end to end; each policy runs inside every segment (see
+    the module docstring). ``config_hash_`` tags the rows (default :func:`spec_hash`).
     """
     from foreco._version import __version__
-    from foreco.channel import command_delays
+    from foreco.channel import command_delays, trace_delays
 
     ci = int(cell_index)
     robots, t_if, p_if = spec.cell(ci)
     period = ctx.period_s
     deadline = period if spec.deadline_s is None else spec.deadline_s
-    model = cell_model(spec, robots, t_if, p_if, period)
+    if spec.delay_traces is not None:
+        trace, model = cell_trace(spec, ci), None
+    else:
+        trace, model = None, cell_model(spec, robots, t_if, p_if, period)
     n = len(ctx.q)
     parts = ctx.segment_bounds
     key = spec_hash(spec) if config_hash_ is None else config_hash_
@@ -346,8 +357,11 @@ def cell_rows(spec: SweepSpec, ctx: SweepContext, cell_index: int,
     for rep in range(spec.repetitions):
         k = run_index(spec, ci, rep)
         rng = np.random.default_rng(run_seed_sequence(spec, k))
-        delays = command_delays(model, n, period, spec.queue_size, spec.transport_delay_s, rng,
-                                service=spec.service)
+        if trace is not None:
+            delays = trace_delays(trace, n, rng, period_s=period)
+        else:
+            delays = command_delays(model, n, period, spec.queue_size, spec.transport_delay_s,
+                                    rng, service=spec.service)
         missed = delays > deadline
         longest = max(longest_run(missed[a:b]) for a, b in parts)
         done: list[tuple[np.ndarray, dict[str, Any]]] = []   # this repetition's runs
@@ -404,15 +418,16 @@ def sweep_in_memory(spec: SweepSpec, test: Any, policies: dict[str, Any],
     config_hash_ : str, optional
         Tag of the rows (default ``spec_hash(spec)``, which does not see data in memory).
     """
+    from foreco.data.recording import as_segments, check_same_period
     from foreco.progress import progress_bar
 
+    # the traces before any work: every cell's, loaded, at the test data's period
+    check_delay_traces(spec, float(check_same_period(as_segments(test, "test"), "test")))
     ctx = make_context(test, policies, robot, limits)
     wanted = list(range(spec.n_cells)) if cells is None else [int(c) for c in cells]
     rows: list[dict[str, Any]] = []
     for ci in progress_bar(wanted, "sweep cells", show_progress):
         rows.extend(cell_rows(spec, ctx, ci, config_hash_))
-    from foreco.data.recording import as_segments
-
     data = describe_data(as_segments(test, "test"), None, ctx.period_s, ctx.notes)
     return SweepResult(spec, rows, ctx.period_s, data, ctx.notes)
 
@@ -446,6 +461,7 @@ def run_sweep(spec: SweepSpec, output_dir: str | Path, executor: Any = None,
     from foreco.fileio import atomic_write_text
 
     out_stream = sys.stdout if out is None else out
+    check_delay_traces(spec, spec.resolved_period_s)  # a bad trace folder fails here
     folder = prepare_output(spec, output_dir)
     data = sweep_data(spec)
     notes = list(data.notes) + _model_notes(spec, data.period_s)  # a wrong period fails here

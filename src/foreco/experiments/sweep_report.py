@@ -193,18 +193,38 @@ def _distinct(table: Any, column: str) -> list[Any]:
     return sorted({v for v in table.column(column).to_pylist() if v is not None}, key=str)
 
 
-def _data_lines(folder: Path) -> list[str]:
-    """The "Data" section from ``data.json`` (period, segments used, notes); empty if absent."""
+def _delay_line(inner: dict[str, Any]) -> str:
+    """Where the delays came from: the 802.11 model and the AP queue, or recorded traces."""
+    folder = inner.get("delay_traces")
+    if folder:
+        return (f"- delays: recorded traces, one per cell, from `{folder}` (manifest "
+                f"`{Path(str(folder)) / 'manifest.json'}`), each repetition replaying its cell's "
+                f"trace from a random start drawn from its run seed; the 802.11 model and the AP "
+                f"queue were not used (their settings in the spec are ignored)")
+    service = inner.get("service", "hexp")
+    return (f"- delays: the analytical 802.11 model ({inner.get('profile', '802.11g')}) and the "
+            f"AP queue (Q = {inner.get('queue_size', '?')}, D = "
+            f"{float(inner.get('transport_delay_s', 0) or 0) * 1e3:g} ms, service `{service}`), "
+            f"one delay draw per repetition")
+
+
+def _data_lines(folder: Path, inner: dict[str, Any] | None = None) -> list[str]:
+    """The "Data" section from ``data.json`` (period, segments used, notes) and where the
+    delays came from (``inner``: the spec's fields); empty if ``data.json`` is absent."""
+    inner = {} if inner is None else inner
     path = folder / "data.json"
     if not path.is_file():
-        return []
+        return ["", "## Data", "", _delay_line(inner)] if inner else []
     try:
         data = json.loads(path.read_text())
     except ValueError:
-        return ["", "## Data", "", f"- **warning**: {path.name} is not valid JSON"]
+        return ["", "## Data", "", f"- **warning**: {path.name} is not valid JSON",
+                _delay_line(inner)]
+    runs_at = ("the traces were recorded at it; the deadline and the policies run at it"
+               if inner.get("delay_traces") else
+               "the 802.11 model, the queue, the deadline and the policies all run at it")
     lines = ["", "## Data", "", f"- period: {float(data.get('period_s', 0)) * 1e3:.4g} ms "
-                                f"(the 802.11 model, the queue, the deadline and the policies "
-                                f"all run at it)"]
+                                f"({runs_at})", _delay_line(inner)]
     for role in ("test", "train"):
         part = data.get(role)
         if isinstance(part, dict):
@@ -274,6 +294,8 @@ def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "v
     caption = f"seed {seed_text}, config {hash_text[:12]}, mean of {int(cols['n'].min())}"
     caption += "" if cols["n"].min() == cols["n"].max() else f"-{int(cols['n'].max())}"
     caption += " runs per cell"
+    if inner.get("delay_traces"):
+        caption += "; delays from recorded traces"
     plot_heatmaps(means, folder / "heatmaps.png", caption=caption)
 
     rows = worst_cell_table(means, baseline=baseline, candidate=candidate)
@@ -294,7 +316,7 @@ def write_report(folder: str | Path, baseline: str = "hold", candidate: str = "v
                      f"not the spec's {spec_hash!r}")
     if len(hashes) > 1:
         lines.append(f"- **warning**: the rows mix {len(hashes)} config hashes")
-    lines += _data_lines(folder)
+    lines += _data_lines(folder, inner)
     repetitions = (f"{int(cols['n'].min())}" if cols["n"].min() == cols["n"].max()
                    else f"{int(cols['n'].min())} to {int(cols['n'].max())}")
     lines += [

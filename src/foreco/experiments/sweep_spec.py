@@ -19,8 +19,9 @@ from foreco.config import config_hash, config_to_dict
 from foreco.errors import ConfigError
 from foreco.experiments.sweep_data import SYNTHETIC_PERIOD_S, SweepData, load_sweep_data
 
-__all__ = ["DEFAULT_LAGS", "SweepSpec", "quick_spec", "run_index", "run_seed_sequence",
-           "spec_hash", "spec_json", "sweep_data"]
+__all__ = ["DEFAULT_LAGS", "SweepSpec", "cell_trace", "cell_trace_files", "check_delay_traces",
+           "quick_spec", "run_index", "run_seed_sequence", "spec_hash", "spec_json",
+           "sweep_data"]
 
 #: R of the VAR policy when the spec does not say: the accuracy-selected R of the demo
 DEFAULT_LAGS = 5
@@ -28,10 +29,11 @@ DEFAULT_LAGS = 5
 _NON_SCIENCE = ("cache_dir", "chunk_size")
 #: fields added after the first release: left out of the config hash at these defaults, so the
 #: hash (and a resumed results folder) of an older spec stays what it was
-#: (``service = "hexp"`` is the law every sweep used before the field existed: the same
-#: numbers, so the same hash; ``"exact"`` gives new numbers and a new hash)
+#: (``service = "exact"`` is the default law since issue 15; the channel model's revision,
+#: ``foreco.channel.ieee80211.MODEL_REVISION``, enters the hash too, so a folder made with
+#: another model revision is never resumed with this one)
 _HASH_DEFAULTS = {"train_trajectory": None, "pauses": "split", "robot": "niryo_one",
-                  "service": "hexp"}
+                  "service": "exact", "delay_traces": None}
 
 _DEFAULT_T_IF_S = tuple(float(f"{v:.3g}") for v in np.geomspace(9e-6, 0.05, 10))
 _DEFAULT_P_IF = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -71,10 +73,9 @@ class SweepSpec:
     queue_size, transport_delay_s : int, float
         AP buffer Q and transport delay D.
     service : str
-        The AP's service-time law (``foreco.channel.queue.service_law``): ``"hexp"`` (default
-        for now), the paper's hyper-exponential (G/HEXP/1/Q; the law of every documented
-        sweep, whose hash it keeps); ``"exact"``, the backoff counters a frame actually draws
-        (the default once the sweep is regenerated with it, issue 15).
+        The AP's service-time law (``foreco.channel.queue.service_law``): ``"exact"``
+        (default), the backoff counters a frame actually draws; ``"hexp"``, the paper's
+        hyper-exponential (G/HEXP/1/Q), which overstates the delay tail (docs/queue.md).
     n_commands : int, optional
         Commands of the test data: the first ``n_commands`` commands of its segments in order
         (the last one used is cut; the report says so); None is all of them (187,109 for the
@@ -111,6 +112,17 @@ class SweepSpec:
         Trained model files (``foreco train ... -o model.npz``); each replaces the policy of
         the same registry name (e.g. a saved VAR replaces ``"var"``), which must be listed in
         ``policies``. The files' contents enter the config hash.
+    delay_traces : str, optional
+        A folder of recorded delay traces, one per cell: its ``manifest.json``
+        (:func:`foreco.channel.trace.write_trace_manifest`) maps every ``(robots, t_if_s,
+        p_if)`` of the grid to a send/receive CSV in the folder
+        (:func:`foreco.channel.trace.load_delay_trace`). Each repetition then replays its
+        cell's trace from a random start drawn from the run's seed
+        (:func:`foreco.channel.trace.trace_delays`) instead of drawing from the 802.11 model
+        and the AP queue (``profile``, ``queue_size``, ``transport_delay_s`` and ``service``
+        are then unused); the deadline, policies and metrics are unchanged. Every cell must
+        have a trace, recorded at the sweep's period (5 %); checked before any work. The
+        trace files' contents enter the config hash. None (default): the model.
     """
 
     robots: tuple[int, ...] = (5, 15, 25)
@@ -135,7 +147,8 @@ class SweepSpec:
     train_trajectory: str | None = None
     pauses: str = "split"
     robot: str = "niryo_one"
-    service: str = "hexp"
+    service: str = "exact"
+    delay_traces: str | None = None
 
     def __post_init__(self) -> None:
         from foreco.forecast.base import registered_forecasters
@@ -186,6 +199,10 @@ class SweepSpec:
             raise ConfigError(f"sweep.service must be 'exact' or 'hexp', got {self.service!r}")
         if not isinstance(self.robot, str) or not self.robot:
             raise ConfigError(f"sweep.robot must be a robot name or URDF path, got {self.robot!r}")
+        if self.delay_traces is not None and (not isinstance(self.delay_traces, str)
+                                              or not self.delay_traces.strip()):
+            raise ConfigError(f"sweep.delay_traces must be the path of a trace folder (with "
+                              f"a manifest.json) or left out, got {self.delay_traces!r}")
 
     @property
     def n_cells(self) -> int:
@@ -254,6 +271,10 @@ def spec_hash(spec: SweepSpec) -> str:
     for name, default in _HASH_DEFAULTS.items():
         if plain.get(name) == default:
             plain.pop(name)
+    if spec.delay_traces is None:   # the model draws the delays: its revision changes them
+        from foreco.channel.ieee80211 import MODEL_REVISION
+
+        plain["channel_model_revision"] = MODEL_REVISION
     if plain["period_s"] is None and spec.test_trajectory is None \
             and spec.train_trajectory is None:
         plain["period_s"] = SYNTHETIC_PERIOD_S  # the same numbers as the explicit 20 ms
@@ -261,7 +282,27 @@ def spec_hash(spec: SweepSpec) -> str:
     if spec.train_trajectory:
         files.append(spec.train_trajectory)
     plain["input_sha256"] = [_file_digest(f) for f in files]
+    if spec.delay_traces is not None:   # the trace of every cell, in cell order
+        plain["delay_traces_sha256"] = [_cached_digest(p) for p in cell_trace_files(spec)]
     return config_hash(plain)
+
+
+_DIGESTS: dict[tuple[str, int, int], str] = {}
+
+
+def _cached_digest(path: Path) -> str:
+    """:func:`_file_digest` of a trace file, remembered by (path, size, mtime): the hash is
+    taken per cell task, and a grid's traces can be gigabytes."""
+    try:
+        stat = path.stat()
+    except OSError as exc:
+        raise ConfigError(f"sweep: cannot read input file {str(path)!r}: {exc}") from exc
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _DIGESTS:
+        if len(_DIGESTS) > 4096:
+            _DIGESTS.clear()
+        _DIGESTS[key] = _file_digest(str(path))
+    return _DIGESTS[key]
 
 
 def _file_digest(path: str) -> str:
@@ -279,6 +320,100 @@ def _file_digest(path: str) -> str:
         return hashlib.sha256(root.read_bytes()).hexdigest()
     except OSError as exc:
         raise ConfigError(f"sweep: cannot read input file {path!r}: {exc}") from exc
+
+
+def _cell_text(cell: tuple[int, float, float]) -> str:
+    return f"(robots={cell[0]}, t_if_s={cell[1]:g}, p_if={cell[2]:g})"
+
+
+def cell_trace_files(spec: SweepSpec) -> list[Path]:
+    """The trace file of every cell of ``spec``'s grid, in cell order (``spec.delay_traces``
+    set): its manifest read, every cell matched (floats to a relative 1e-9), every file there.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``sweep.delay_traces`` and its value: no folder or manifest, a malformed
+        manifest, the first cell without a trace (and how many lack one), a missing file.
+    """
+    from foreco.channel.trace import MANIFEST_NAME, find_cell_trace, read_trace_manifest
+    from foreco.errors import DataError
+
+    folder = spec.delay_traces
+    if folder is None:
+        raise ConfigError("sweep.delay_traces is not set")
+    where = f"sweep.delay_traces = {folder!r}"
+    try:
+        manifest = read_trace_manifest(folder)
+    except (ConfigError, DataError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    files: list[Path | None] = [find_cell_trace(manifest, *spec.cell(c))
+                                for c in range(spec.n_cells)]
+    missing = [c for c, f in enumerate(files) if f is None]
+    if missing:
+        raise ConfigError(f"{where}: {Path(folder) / MANIFEST_NAME} has no trace for cell "
+                          f"{_cell_text(spec.cell(missing[0]))} ({len(missing)} of the "
+                          f"grid's {spec.n_cells} cells have none)")
+    for c, path in enumerate(files):
+        if not path.is_file():  # type: ignore[union-attr]
+            raise ConfigError(f"{where}: the trace file {str(path)!r} of cell "
+                              f"{_cell_text(spec.cell(c))} does not exist")
+    return files  # type: ignore[return-value]
+
+
+#: loaded traces of this process, by (path, size, mtime); one trace folder at a time
+_TRACES: dict[tuple[str, int, int], Any] = {}
+_TRACE_FOLDER: list[str] = []
+
+
+def _load_trace(path: Path, cell: tuple[int, float, float], folder: str) -> Any:
+    from foreco.channel.trace import load_delay_trace
+    from foreco.errors import DataError
+
+    root = str(Path(folder).resolve())
+    if _TRACE_FOLDER != [root]:
+        _TRACES.clear()
+        _TRACE_FOLDER[:] = [root]
+    try:
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+        if key not in _TRACES:
+            _TRACES[key] = load_delay_trace(path)
+    except (OSError, DataError) as exc:
+        raise DataError(f"sweep.delay_traces = {folder!r}: the trace of cell "
+                        f"{_cell_text(cell)}: {exc}") from None
+    return _TRACES[key]
+
+
+def cell_trace(spec: SweepSpec, cell_index: int) -> Any:
+    """The (cached) :class:`~foreco.channel.trace.DelayTrace` of one cell of ``spec``."""
+    path = cell_trace_files(spec)[int(cell_index)]
+    return _load_trace(path, spec.cell(int(cell_index)), str(spec.delay_traces))
+
+
+def check_delay_traces(spec: SweepSpec, period_s: float) -> None:
+    """Before any work: every cell's trace is there, loads, and was recorded at ``period_s``
+    (the rule of :func:`foreco.channel.trace.trace_delays`: within 5 %). Does nothing when
+    ``spec.delay_traces`` is None. Every trace stays loaded (:func:`cell_trace`).
+
+    Raises
+    ------
+    ConfigError, DataError
+        Naming ``sweep.delay_traces``, the cell and the file.
+    """
+    if spec.delay_traces is None:
+        return
+    from foreco.channel.trace import trace_delays
+
+    for c, path in enumerate(cell_trace_files(spec)):
+        trace = _load_trace(path, spec.cell(c), spec.delay_traces)
+        try:
+            trace_delays(trace, 0, period_s=float(period_s))
+        except ConfigError:
+            raise ConfigError(f"sweep.delay_traces = {spec.delay_traces!r}: the trace "
+                              f"{str(path)!r} of cell {_cell_text(spec.cell(c))} was recorded "
+                              f"every {trace.period_s * 1e3:g} ms, but the sweep runs every "
+                              f"{float(period_s) * 1e3:g} ms (sweep.period_s)") from None
 
 
 def spec_json(spec: SweepSpec) -> str:
