@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench install clean
+.PHONY: demo test test-ns3 bench install clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,13 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest
 
+# the ns-3 backend's tests, in an environment of their own (the ns3 wheel is ~520 MB)
+NS3_VENV ?= .venv-ns3
+test-ns3:
+	test -x $(NS3_VENV)/bin/python || $(PYTHON) -m venv $(NS3_VENV)
+	$(NS3_VENV)/bin/python -m pip install --quiet -e '.[ns3]' 'pytest>=8' 'hypothesis>=6.100'
+	$(NS3_VENV)/bin/python -m pytest tests/channel/test_ns3_backend.py -o addopts= -rs
+
 bench: $(STAMP)
 	$(PY) benchmarks/bench_var.py
 	$(PY) benchmarks/bench_fk.py
@@ -37,4 +44,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_load.py --duration 20
 
 clean:
-	rm -rf $(VENV) results .cache build *.egg-info src/*.egg-info
+	rm -rf $(VENV) $(NS3_VENV) results .cache build *.egg-info src/*.egg-info

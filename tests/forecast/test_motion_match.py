@@ -151,7 +151,12 @@ def test_spread(engine):
     still = MotionMatch(k=3).fit(np.zeros((50, 2)))
     np.testing.assert_array_equal(still.forecast_spread(np.zeros((5, 2))), np.zeros(2))
     # models without a spread say None
-    assert VAR(lags=3).fit(smooth_stream(300)).forecast_spread(smooth_stream(300)[:10]) is None
+    from foreco.forecast import MovingAverage
+
+    # a model with no notion of its uncertainty says so; VAR has one (its residuals)
+    assert MovingAverage(lags=3).fit(smooth_stream(300)).forecast_spread(
+        smooth_stream(300)[:10]) is None
+    assert VAR(lags=3).fit(smooth_stream(300)).forecast_spread(smooth_stream(300)[:10]).shape == (6,)
 
 
 def test_exact_match_dominates():

@@ -257,6 +257,8 @@ class Forecaster:
     _param_names: ClassVar[tuple[str, ...]] = ()
     #: names of learned array attributes, saved with the model
     _state_names: ClassVar[tuple[str, ...]] = ()
+    #: learned arrays a model file may lack (added after files were written): None when absent
+    _optional_state_names: ClassVar[tuple[str, ...]] = ()
     #: True for models that keep learning from the real commands while they arrive: the
     #: recovery core then calls :meth:`observe` on every on-time command (on its own copy)
     online: ClassVar[bool] = False
@@ -448,8 +450,9 @@ class Forecaster:
 
         Optional: a model that can say how much its evidence disagrees about the next command
         returns an ndarray of shape (d,) in the commands' unit (:class:`~foreco.forecast.
-        motion_match.MotionMatch`: the weighted standard deviation of its neighbours' moves);
-        the default, for models that give none, is None. Nothing in the recovery rule reads it
+        motion_match.MotionMatch`: the weighted standard deviation of its neighbours' moves;
+        :class:`~foreco.forecast.var.VAR`: the residuals' standard deviation, and
+        ``chain_spread`` along a chain); the default, for models that give none, is None. Nothing in the recovery rule reads it
         yet (meant for a policy that fades earlier when the spread is large).
         """
         return None
@@ -490,6 +493,8 @@ class Forecaster:
             "limits": self.limits_,
         }
         arrays = {f"state_{k}": np.asarray(getattr(self, k)) for k in self._state_names}
+        arrays.update({f"state_{k}": np.asarray(getattr(self, k))
+                       for k in self._optional_state_names if getattr(self, k, None) is not None})
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
         with atomic_open(target) as handle:
             np.savez(handle, **arrays)
@@ -553,10 +558,13 @@ def load_forecaster(path: str | os.PathLike[str], expected: type | None = None) 
     if missing:
         raise DataError(f"model file {str(source)!r} lacks the learned arrays {missing}")
     for key, shape in model._expected_state_shapes().items():
+        if key not in state and key in cls._optional_state_names:
+            continue
         if state[key].shape != shape:
             raise DataError(f"model file {str(source)!r}: '{key}' has shape "
                             f"{state[key].shape}, expected {shape}")
-    for key in cls._state_names:
+    optional = [k for k in cls._optional_state_names if k in state]
+    for key in (*cls._state_names, *optional):
         if not np.all(np.isfinite(state[key])):
             raise DataError(f"model file {str(source)!r}: '{key}' holds non-finite values")
         setattr(model, key, state[key])

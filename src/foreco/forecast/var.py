@@ -9,7 +9,7 @@ coefficients equal to statsmodels' QR/pinv solution to ~1e-10 while being severa
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from scipy import linalg
@@ -83,8 +83,8 @@ def pooled_lagged_design(segments: Sequence[np.ndarray], lags: int, trend: str =
     return Z, Y
 
 
-def fit_var_ols(y: np.ndarray | Sequence[np.ndarray], lags: int, trend: str = "c"
-                ) -> tuple[np.ndarray, np.ndarray]:
+def fit_var_ols(y: np.ndarray | Sequence[np.ndarray], lags: int, trend: str = "c",
+                residual_cov: bool = False) -> tuple[np.ndarray, ...]:
     """Least-squares VAR(R) coefficients.
 
     Parameters
@@ -94,6 +94,8 @@ def fit_var_ols(y: np.ndarray | Sequence[np.ndarray], lags: int, trend: str = "c
         pooled (:func:`pooled_lagged_design`): the model never learns the jump at a join.
     lags : int
     trend : {"c", "n"}
+    residual_cov : bool
+        Also return the residual covariance.
 
     Returns
     -------
@@ -101,6 +103,9 @@ def fit_var_ols(y: np.ndarray | Sequence[np.ndarray], lags: int, trend: str = "c
         ``coef[l]`` multiplies ``y_{t-l-1}``.
     intercept : ndarray of shape (d,)
         Zero when ``trend="n"``.
+    sigma_u : ndarray of shape (d, d), with ``residual_cov=True``
+        ``U'U / (T - R d - k)`` over the T lagged rows (k = 1 with the constant), the
+        degrees-of-freedom correction of statsmodels' ``VARResults.sigma_u``.
     """
     lags = check_lags(lags)
     if trend not in _TRENDS:
@@ -125,7 +130,11 @@ def fit_var_ols(y: np.ndarray | Sequence[np.ndarray], lags: int, trend: str = "c
     k = 0 if trend == "n" else 1
     intercept = params[0].copy() if k else np.zeros(d)
     coef = params[k:].reshape(lags, d, d).transpose(0, 2, 1).copy()
-    return coef, intercept
+    if not residual_cov:
+        return coef, intercept
+    resid = Y - Z @ params
+    dof = max(Z.shape[0] - Z.shape[1], 1)
+    return coef, intercept, resid.T @ resid / dof
 
 
 _MAX_REFINEMENTS = 4
@@ -218,6 +227,7 @@ class VAR(Forecaster):
     name = "var"
     _param_names = ("lags", "trend")
     _state_names = ("coef_", "intercept_")
+    _optional_state_names = ("sigma_u_",)
 
     def __init__(self, lags: int = 10, trend: str = "c") -> None:
         self.lags = lags
@@ -232,7 +242,8 @@ class VAR(Forecaster):
         self._fit_segments([y])
 
     def _fit_segments(self, segments: list[np.ndarray]) -> None:
-        self.coef_, self.intercept_ = fit_var_ols(segments, self.lags, self.trend)
+        self.coef_, self.intercept_, self.sigma_u_ = fit_var_ols(
+            segments, self.lags, self.trend, residual_cov=True)
         self._after_load()
 
     def _after_load(self) -> None:
@@ -240,7 +251,36 @@ class VAR(Forecaster):
 
     def _expected_state_shapes(self) -> dict[str, tuple[int, ...]]:
         d = self.n_features_
-        return {"coef_": (self.lags, d, d), "intercept_": (d,)}
+        return {"coef_": (self.lags, d, d), "intercept_": (d,), "sigma_u_": (d, d)}
+
+    def forecast_spread(self, history: Any) -> np.ndarray | None:
+        """Standard deviation of the one-step forecast error per joint (the residuals'); None
+        for a model file written before the residual covariance was stored."""
+        spread = self.chain_spread(1)
+        return None if spread is None else spread[0]
+
+    def chain_spread(self, steps: int) -> np.ndarray | None:
+        """Standard deviation per joint of the forecast error after 1 .. ``steps`` chained
+        forecasts, shape (steps, d): the residual covariance propagated along the chain,
+        ``MSE(h) = sum_{i<h} Psi_i Sigma_u Psi_i'`` with ``Psi_i`` the moving-average weights
+        of the fitted VAR (``J A^i J'``, A the companion matrix; as statsmodels'
+        ``VARResults.mse``). None without a stored residual covariance."""
+        if getattr(self, "sigma_u_", None) is None:
+            return None
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ConfigError(f"'steps' must be an int >= 1, got {steps!r}")
+        check_steps = int(steps)
+        d = self.coef_.shape[1]
+        companion = companion_matrix(self.coef_)
+        power = np.eye(companion.shape[0])
+        total = np.zeros((d, d))
+        out = np.empty((check_steps, d))
+        for h in range(check_steps):
+            psi = power[:d, :d]
+            total = total + psi @ self.sigma_u_ @ psi.T
+            out[h] = np.sqrt(np.maximum(np.diag(total), 0.0))
+            power = companion @ power
+        return out
 
     @property
     def spectral_radius_(self) -> float:
