@@ -157,6 +157,9 @@ class Ieee80211Solution:
         Max absolute residual of the fixed point in tau at the solution.
     version : str
         foreco version that produced the solution.
+    crossing, burst_ramp : str, bool
+        The model options it was solved with (:func:`ieee80211_model`); both at their
+        defaults: :data:`MODEL_REVISION`.
     """
 
     profile: PhyProfile
@@ -187,6 +190,8 @@ class Ieee80211Solution:
     iterations: int
     residual: float
     version: str
+    crossing: str = "decrements"
+    burst_ramp: bool = True
 
     def __post_init__(self) -> None:
         r = self.profile.retry_limit
@@ -244,6 +249,9 @@ class Ieee80211Solution:
             f"({self.t_if_s * 1e3:.4g} ms)",
             f"T_s = {p.success_s * 1e6:.1f} us, T_c = {p.collision_s * 1e6:.1f} us, "
             f"slot = {p.slot_s * 1e6:.1f} us, retry limit {p.retry_limit}",
+            f"model: {self.crossing} crossing, burst ramp {'on' if self.burst_ramp else 'off'}"
+            f"{f' (revision {MODEL_REVISION})' if self.crossing == 'decrements' and self.burst_ramp else ''}"
+            f", foreco {self.version}",
             "",
             f"  tau (attempt prob. per slot)  {self.tau:.6g}"
             f"   (active {self.tau_active:.4g}, inactive {self.tau_inactive:.4g})",
@@ -319,6 +327,7 @@ class _Problem:
     grid: _Grid
     ramp: "tuple[float, ...] | None" = None   # per-stage active-burst rate (_burst_ramp)
     crossing: str = "decrements"   # how a backoff crosses into fresh windows (_chain)
+    burst_ramp: bool = True        # as asked (the ramp itself is ``ramp``, once computed)
 
     def chain(self, envs: tuple[_Env, _Env]) -> _Chain:
         if self.p_if <= 0.0 or self.p_if >= 1.0:
@@ -491,7 +500,8 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
 
     if crossing not in CROSSINGS:
         raise ConfigError(f"'crossing' must be one of {CROSSINGS}, got {crossing!r}")
-    pb = _Problem(prof, n, pif, slots, ld / period, _grid(prof, slots), crossing=crossing)
+    pb = _Problem(prof, n, pif, slots, ld / period, _grid(prof, slots), crossing=crossing,
+                  burst_ramp=burst_ramp)
     taus, evals, res = _solve(pb, tol_, iters)
     if burst_ramp and 0.0 < pif < 1.0:
         # the ramp from the mean-field solution, then the fixed point again with it
@@ -566,4 +576,5 @@ def _solution(pb: _Problem, taus: tuple[float, float], ch: _Chain, envs: tuple[_
         sigma_active_s=envs[0].sigma_s, sigma_inactive_s=envs[1].sigma_s,
         loss_probability=float(a[-1]), mean_attempts=attempts, mean_service_s=service,
         utilisation=float(util), backlog_probability=float(backlog), saturated=util >= 1.0,
-        iterations=int(evals), residual=float(res), version=__version__)
+        iterations=int(evals), residual=float(res), version=__version__,
+        crossing=pb.crossing, burst_ramp=pb.burst_ramp)

@@ -138,6 +138,8 @@ def run_channel_report(scenario: ChannelScenario, output_dir: str | Path | None 
     from foreco.config import config_to_dict
     from foreco.experiments.demo import provenance
 
+    from foreco.channel.ieee80211 import MODEL_REVISION
+
     out = sys.stdout if out is None else out
     result = analyse_channel(scenario)
     text = summary_text(scenario, result)
@@ -147,6 +149,8 @@ def run_channel_report(scenario: ChannelScenario, output_dir: str | Path | None 
     payload = {**provenance(scenario), "scenario": config_to_dict(scenario),
                "a": model.a.tolist(), "mean_delay_s": model.mean_delay_s.tolist(),
                "loss_probability": float(model.loss_probability),
+               "model_revision": MODEL_REVISION, "crossing": model.crossing,
+               "burst_ramp": model.burst_ramp,
                **{k: v for k, v in result.items() if k not in ("model", "delays_s")}}
     atomic_write_text(folder / "channel.json", json.dumps(payload, indent=1))
     print(text, file=out)
