@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 
+from foreco.channel.ieee80211 import MAX_UTILISATION as MAX_UTIL
+
 STATIONS = (5, 15, 25)
 CASES = ((0.0, 0.001), (0.1, 0.001), (0.3, 0.001), (0.3, 0.010), (0.9, 0.001))
 
@@ -61,7 +63,7 @@ def table(rows: list[dict], label: str) -> str:
     for r in rows:
         m, c, s = r["model"], r["mc"], r["ns3"]
         se = s.se
-        refused = " (model refuses: utilisation {:.2f} > 0.75)".format(m["util"]) \
+        refused = " (model refuses: utilisation {:.2f} > {:g})".format(m["util"], MAX_UTIL) \
             if m["refused"] else ""
         out.append(
             f"| {r['n']} | {r['p_if']:g} | {'-' if r['p_if'] == 0 else f'{r[chr(116)] * 1e3:g}'} | "

@@ -281,11 +281,11 @@ def test_burst_ramp_lowers_the_late_stage_failures_towards_the_monte_carlo():
 def test_refuses_above_the_measured_utilisation_threshold():
     from foreco.channel.ieee80211 import MAX_UTILISATION
 
-    sol = ieee80211_model(n_stations=20, p_if=0.9, t_if_slots=111, allow_overload=True)
-    assert MAX_UTILISATION < sol.utilisation < 1.0
-    with pytest.raises(CapacityError, match=r"utilisation 0\.\d+ is above 0\.75.*allow_overload"):
-        ieee80211_model(n_stations=20, p_if=0.9, t_if_slots=111)
-    assert ieee80211_model(n_stations=15, p_if=0.9, t_if_slots=111).utilisation < 0.75
+    sol = ieee80211_model(n_stations=15, p_if=0.9, t_if_slots=111, allow_overload=True)
+    assert MAX_UTILISATION < sol.utilisation < 1.0        # 0.63: ns-3's p99 is twice the model's
+    with pytest.raises(CapacityError, match=r"utilisation 0\.\d+ is above 0\.5\b.*allow_overload"):
+        ieee80211_model(n_stations=15, p_if=0.9, t_if_slots=111)
+    assert ieee80211_model(n_stations=5, p_if=0.9, t_if_slots=111).utilisation < 0.5
 
 
 def test_the_decrement_walk_is_the_time_rule_when_both_states_decrement_alike():

@@ -72,11 +72,12 @@ class CapacityError(ConfigError):
 
 
 #: Utilisation (``lambda E[S]``) above which the model is refused without ``allow_overload``.
-#: Measured against the Monte Carlo (docs/channel_model.md, "Near capacity"): at 0.66 the
-#: mean service time is within 4 % and a_0 within 7 %; at 0.87 the model's mean service is
-#: 13 % long, its a_0 is 0.088 against 0.143 and the queueing delay is 1.6 times the service
-#: time (queues couple successive frames, which the model leaves out).
-MAX_UTILISATION = 0.75
+#: Measured against ns-3 (forced backoff, docs/channel_model.md, "Model, Monte Carlo and
+#: ns-3"): at 0.41 (5 stations, p_if 0.9, 1 ms) loss, P(delay > 20 ms) and p99 are within
+#: 0.85 to 0.95 of ns-3; at 0.63 (15 stations) the p99 is 0.47 of ns-3's and the mean delay
+#: 0.55 (ns-3's queues couple successive frames, which the model leaves out; its a_0 is 0.147
+#: against the model's 0.091). Not measured in between: 0.5 is the midpoint.
+MAX_UTILISATION = 0.5
 
 
 # -- validation -------------------------------------------------------------------------------
@@ -474,8 +475,8 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     ConfigError
         A parameter is out of range; the message names it.
     CapacityError
-        The utilisation exceeds :data:`MAX_UTILISATION` (0.75, where the model stops
-        holding) or 1 (the station cannot keep up), unless ``allow_overload``.
+        The utilisation exceeds :data:`MAX_UTILISATION` (0.5, where the model stops
+        holding against ns-3) or 1 (the station cannot keep up), unless ``allow_overload``.
     ConvergenceError
         The fixed point did not converge.
     """
@@ -523,9 +524,9 @@ def ieee80211_model(profile: "str | PhyProfile" = "802.11g", n_stations: int = 5
     if util > MAX_UTILISATION and not allow_overload:
         raise CapacityError(
             f"utilisation {util:.3g} is above {MAX_UTILISATION:g}, where the model stops "
-            f"holding (measured against the Monte Carlo: queues couple successive frames, "
-            f"the model's mean service runs 13 % long and its a_0 40 % short at 0.87; "
-            f"docs/channel_model.md, 'Near capacity'): each station offers {pb.rate:g} "
+            f"holding (measured against ns-3: queues couple successive frames; at 0.63 the "
+            f"model's p99 delay is half of ns-3's; docs/channel_model.md, 'Near capacity'): "
+            f"each station offers {pb.rate:g} "
             f"frames/s and needs {service * 1e3:.4g} ms per frame (n_stations={n}, "
             f"p_if={pif:g}, t_if_slots={slots}); lower them, or pass allow_overload=True "
             f"to get the model's numbers anyway")
