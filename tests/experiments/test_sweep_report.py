@@ -378,3 +378,19 @@ def test_a_ratio_below_one_is_explained_in_a_sentence(tmp_path):
     # the report on the hand-made means, where var beats hold in every worst cell: no sentence
     folder = make_results(tmp_path / "res")
     assert "A ratio below 1" not in write_report(folder).read_text()
+
+
+def test_rounding_noise_is_not_a_ratio():
+    # one lost command at rest: Hold 1.6e-18 mm, the policy 8.2e-18 mm (measured in the sweep
+    # of issue 15) is no "5x worse"; a policy with a real error there is still reported
+    from foreco.experiments.sweep_ratios import MEASURABLE_MM
+
+    means = {"policy": ["hold", "var+auto", "hold", "var+auto"], "robots": [5, 5, 5, 5],
+             "t_if_s": [0.01, 0.01, 0.1, 0.1], "p_if": [0.5, 0.5, 0.5, 0.5],
+             "rmse_mm_mean": [1.6e-18, 8.2e-18, 1.6e-18, 1e-3], "n": [3, 3, 3, 3]}
+    grid = ratio_grid(means, "var+auto")
+    assert MEASURABLE_MM == 1e-9
+    assert grid.baseline_zero[0].tolist() == [[True, True]] and np.all(np.isnan(grid.ratio))
+    assert not grid.worse(1.0).any()
+    line = ratio_summary_line(means, "var+auto")
+    assert "2 cells with Hold = 0 excluded (1 of them with var+auto > 0)" in line

@@ -32,6 +32,13 @@ WORSE_MARGIN = 1.05
 _SPACES = {"rmse_mm": "command space", "arm_rmse_mm": "arm space"}
 
 
+#: Errors below this (a nanometre, in mm) are the floating-point rounding of a pose that did
+#: not move, not an error: a cell whose baseline mean is below it has no ratio ("Hold = 0"),
+#: and a policy below it there is not counted as worse (measured: one lost command in 3.7
+#: million gave Hold 1.6e-18 mm and var+auto 8.2e-18 mm, a "ratio" of 5.1)
+MEASURABLE_MM = 1e-9
+
+
 @dataclass(frozen=True)
 class RatioGrid:
     """Per-cell ratio of two policies' mean RMSE, on the grid's axes.
@@ -70,13 +77,14 @@ class RatioGrid:
 
     @property
     def baseline_zero(self) -> np.ndarray:
-        """Present cells where the baseline's mean is 0: they have no ratio ("n/a")."""
-        return self.present & (self.baseline_mean == 0)
+        """Present cells where the baseline's mean is 0 (below :data:`MEASURABLE_MM`): they
+        have no ratio ("n/a")."""
+        return self.present & (self.baseline_mean < MEASURABLE_MM)
 
     @property
     def defined(self) -> np.ndarray:
-        """Cells with a ratio (present, baseline mean > 0)."""
-        return self.present & (self.baseline_mean > 0)
+        """Cells with a ratio (present, baseline mean >= :data:`MEASURABLE_MM`)."""
+        return self.present & (self.baseline_mean >= MEASURABLE_MM)
 
     def worse(self, threshold: float = 1.0) -> np.ndarray:
         """Cells where the policy is worse than the baseline: ``ratio > threshold``."""
@@ -158,8 +166,8 @@ def ratio_grid(means: Any, policy: str, column: str = "rmse_mm",
     pol = np.stack([_grid(cols, policy, int(r), t_if, p_if) for r in robots])
     base = np.stack([_grid(cols, baseline, int(r), t_if, p_if) for r in robots])
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(np.isfinite(pol) & (base > 0), pol / np.where(base > 0, base, 1.0),
-                         np.nan)
+        ok = base >= MEASURABLE_MM
+        ratio = np.where(np.isfinite(pol) & ok, pol / np.where(ok, base, 1.0), np.nan)
     return RatioGrid(policy=policy, baseline=baseline, column=column, robots=robots,
                      t_if_s=t_if, p_if=p_if, policy_mean=pol, baseline_mean=base, ratio=ratio)
 
@@ -328,7 +336,7 @@ def ratio_summary_line(means: Any, policy: str, baseline: str = "hold") -> str:
                  f"{int(arm.defined.sum())})")
     zero = int(command.baseline_zero.sum())
     if zero:
-        positive = int((command.baseline_zero & (command.policy_mean > 0)).sum())
+        positive = int((command.baseline_zero & (command.policy_mean >= MEASURABLE_MM)).sum())
         text += (f"; {zero} cell{'s' if zero != 1 else ''} with {name} = 0 excluded"
                  + (f" ({positive} of them with {policy} > 0)" if positive else ""))
     return text

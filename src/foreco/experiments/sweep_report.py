@@ -154,7 +154,7 @@ def _ratio_lines(folder: Path, table: Any, means: Any, policies: list[str], base
     lines = [title, "",
              f"Per cell, the policy's mean RMSE over {name}'s (means over the repetitions): "
              f"above 1 the policy is worse than {name}, the stock robot. Cells where "
-             f"{name}'s mean is 0 (nothing missed) have no ratio and are counted apart. "
+             f"{name}'s mean is 0 (below 1e-9 mm: nothing measurable missed) have no ratio and are counted apart. "
              + ("Command space is the executed commands' error, arm space the servo-driven "
                 "arm's (see Arm error)." if arm else "These results have no arm error."), ""]
     lines += [f"- {ratio_summary_line(means, p, baseline)}" for p in others]
