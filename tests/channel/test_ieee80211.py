@@ -82,7 +82,8 @@ def test_one_station_never_collides():
 
 @pytest.mark.parametrize("n", [1, 4])
 def test_an_interferer_always_on_fails_every_attempt(n):
-    sol = ieee80211_model(n_stations=n, p_if=1.0, t_if_slots=11)
+    # 4 stations that always fail hold the medium half the time: above MAX_UTILISATION
+    sol = ieee80211_model(n_stations=n, p_if=1.0, t_if_slots=11, allow_overload=True)
     check_distribution(sol)
     assert sol.loss_probability == 1.0
     assert sol.p_fail == 1.0 and sol.p_interference == 1.0

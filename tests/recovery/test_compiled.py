@@ -32,8 +32,12 @@ ENGINES = ["python"] + (["numba"] if HAVE_NUMBA else [])
 TRAIN = smooth_stream(2000, seed=99)
 # the linear (compilable) models; the online one runs through the policy stream
 # (tests/recovery/test_policy.py), Seq2Seq through the python engine (tests/recovery/test_core.py)
+# the compiled kernel runs the linear forecasters; seq2seq and MotionMatch (non-linear: a
+# nearest-neighbour search) run the Python stream, their own equality tests are elsewhere
+# (tests/forecast/test_motion_match.py: one-step form == batch form)
+NOT_COMPILED = ("seq2seq", "motionmatch")
 MODELS = {name: make_forecaster(name, **FORECASTERS[name]).fit(TRAIN) for name in FORECASTERS
-          if name != "seq2seq" and not make_forecaster(name, **FORECASTERS[name]).online}
+          if name not in NOT_COMPILED and not make_forecaster(name, **FORECASTERS[name]).online}
 MODELS["var3"] = VAR(lags=3).fit(smooth_stream(1000, seed=5))
 MODELS["var1n"] = VAR(lags=1, trend="n").fit(TRAIN)
 MODELS["ma1"] = MovingAverage(lags=1).fit(TRAIN)
