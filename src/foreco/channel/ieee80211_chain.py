@@ -206,9 +206,21 @@ def _advance(mu: np.ndarray, nu: np.ndarray, gap: _Gap) -> tuple[np.ndarray, ...
 _RENEWAL_SPAN = 128
 
 
-def _renewal(lengths: tuple[float, float], p_if: float, size: int,
-             m: int) -> tuple[np.ndarray, ...]:
-    """Window starts of the fresh windows a long backoff crosses, on a grid of ``size`` bins.
+@dataclass(frozen=True)
+class _Renewal:
+    """Window starts of the fresh windows a long backoff crosses (:func:`_renewal`): followed
+    exactly over the first ``len(h)`` bins, at their limits beyond (``h = rate``,
+    ``h1 = slope u + c``)."""
+
+    h: np.ndarray
+    h1: np.ndarray
+    rate: float
+    slope: float
+    c: float
+
+
+def _renewal(lengths: tuple[float, float], p_if: float, size: int, m: int) -> _Renewal:
+    """The renewal density of fresh-window starts on a grid of ``size`` bins.
 
     Measured in the decrements of the backoff (bins of the start window's time), an active
     window is ``lengths[0]`` bins long and an inactive one ``lengths[1]``; each is active with
@@ -220,7 +232,7 @@ def _renewal(lengths: tuple[float, float], p_if: float, size: int,
     la, li = lengths
     weights = ((p_if, la), (1.0 - p_if, li))
     mean_len = p_if * la + (1.0 - p_if) * li
-    exact = int(min(size, _RENEWAL_SPAN * m))
+    exact = int(max(1, min(size, _RENEWAL_SPAN * m)))
     h = np.zeros(exact + int(math.ceil(max(la, li))) + 2)
     h1 = np.zeros_like(h)
     h[0] = 1.0
@@ -238,29 +250,48 @@ def _renewal(lengths: tuple[float, float], p_if: float, size: int,
                 h[lo + off:hi + off] += share * w * h[lo:hi]
                 h1[lo + off:hi + off] += share * w * (h1[lo:hi] + h[lo:hi])
     h, h1 = h[:exact], h1[:exact]
-    if size > exact:
-        # h1 ~ u / E[L]^2 + c; c from the last windows followed (h may still be a comb there:
-        # averaged over a fixed span of several windows)
-        tail = int(min(exact, 8 * m))
-        u_tail = np.arange(exact - tail, exact, dtype=float)
-        c = float(h1[-tail:].mean() - u_tail.mean() / mean_len ** 2)
-        u = np.arange(exact, size, dtype=float)
-        h = np.concatenate([h, np.full(size - exact, 1.0 / mean_len)])
-        h1 = np.concatenate([h1, u / mean_len ** 2 + c])
-    return h, h1
+    # h1 ~ u / E[L]^2 + c beyond; c from the last windows followed (h may still be a comb
+    # there: averaged over a fixed span of several windows)
+    tail = int(min(exact, 8 * m))
+    u_tail = np.arange(exact - tail, exact, dtype=float)
+    c = float(h1[-tail:].mean() - u_tail.mean() / mean_len ** 2)
+    return _Renewal(h, h1, 1.0 / mean_len, 1.0 / mean_len ** 2, c)
 
 
-def _correlate(h: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
-    """``out[y] = sum_u h[u] x[u + y]`` for y < ``width``."""
+#: windows of at most this many phase bins are convolved directly (np.convolve), not by FFT
+_DIRECT_BINS = 64
+
+
+def _correlations(ren: _Renewal, x: np.ndarray, x_t: np.ndarray, width: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``sum_u g[u] v[u + y]`` for y < ``width`` for (g, v) = (h, x), (h, x_t), (h1, x): the
+    exact head by one batched FFT, the renewal limit beyond by suffix sums."""
     n = len(x)
     if n == 0:
-        return np.zeros(width)
-    size = 1 << int(math.ceil(math.log2(2 * n + 1)))
-    full = np.fft.irfft(np.conj(np.fft.rfft(h[:n], size)) * np.fft.rfft(x, size), size)
-    out = np.zeros(width)
-    k = min(width, n)
-    out[:k] = full[:k]
-    return np.maximum(out, 0.0)
+        return np.zeros(width), np.zeros(width), np.zeros(width)
+    head = min(len(ren.h), n)
+    size = 1 << int(math.ceil(math.log2(2 * head + width)))
+    seg = np.zeros((2, head + width))
+    take = min(n, head + width)
+    seg[0, :take], seg[1, :take] = x[:take], x_t[:take]
+    g = np.conj(np.fft.rfft(np.stack([ren.h[:head], ren.h1[:head]]), size, axis=-1))
+    v = np.fft.rfft(seg, size, axis=-1)
+    full = np.fft.irfft(np.stack([g[0] * v[0], g[0] * v[1], g[1] * v[0]]), size, axis=-1)
+    out = [full[i, :width].copy() for i in range(3)]
+    if n > len(ren.h):                 # u >= len(h): the renewal limit
+        k = np.minimum(len(ren.h) + np.arange(width), n)
+        j = np.arange(n, dtype=float)
+        pad = np.zeros(1)
+
+        def suffix(values: np.ndarray) -> np.ndarray:
+            return np.concatenate([np.cumsum(values[::-1])[::-1], pad])[k]
+
+        s_x, s_xt, s_jx = suffix(x), suffix(x_t), suffix(j * x)
+        y = np.arange(width, dtype=float)
+        out[0] += ren.rate * s_x
+        out[1] += ren.rate * s_xt
+        out[2] += ren.slope * (s_jx - y * s_x) + ren.c * s_x   # (slope u + c), u = j - y
+    return out[0], out[1], out[2]
 
 
 def _to_phase(values: np.ndarray, length: float, m: int) -> np.ndarray:
@@ -292,22 +323,32 @@ def _advance_walk(mu: np.ndarray, nu: np.ndarray, gap: _Gap, dt: float, data_s: 
     """
     m = len(mu)
     idx = np.arange(m)
-    full = _lin_conv(mu, gap.head)
-    s_mu = full[:m]
-    s_nu = _lin_conv(nu, gap.head)[:m] + _lin_conv(mu, gap.head_t)[:m]
     pmf = gap.pmf
-    excess = _lin_conv(mu, pmf)[m:]                           # bins past the window's end
-    size = len(excess)
-    excess_t = (_lin_conv(nu, pmf)[m:] + dt * _lin_conv(mu * (m - idx), pmf)[m:]
-                + data_s * excess)                            # + time inside the start window
+    n_full = m + len(pmf) - 1
+    size = 1 << int(math.ceil(math.log2(n_full)))
+    lag = np.arange(len(pmf)) * dt + data_s              # slot boundary to slot boundary
+    pairs = ((mu, pmf), (nu, pmf), (mu, pmf * lag), (mu * (m - idx), pmf))
+    if m <= _DIRECT_BINS:   # a few phase bins against a long gap law: direct is cheaper
+        conv = np.stack([np.convolve(a, k) for a, k in pairs])
+    else:
+        kernels = np.fft.rfft(np.stack([pmf, pmf * lag]), size, axis=-1)
+        starts = np.fft.rfft(np.stack([mu, nu, mu * (m - idx)]), size, axis=-1)
+        conv = np.fft.irfft(np.stack([starts[0] * kernels[0], starts[1] * kernels[0],
+                                      starts[0] * kernels[1], starts[2] * kernels[0]]),
+                            size, axis=-1)[:, :n_full]
+    s_mu = conv[0, :m]
+    s_nu = conv[1, :m] + conv[2, :m]
+    excess = np.maximum(conv[0, m:], 0.0)                    # bins past the window's end
+    # + the time inside the start window
+    excess_t = np.maximum(conv[1, m:] + dt * conv[3, m:] + data_s * excess, 0.0)
     lengths = (m / ratio[0], m / ratio[1])
-    h, h1 = _renewal(lengths, p_if, size, m)
+    ren = _renewal(lengths, p_if, len(excess), m)
+    widths = [int(math.ceil(length)) for length in lengths]
+    c_x, c_xt, c1_x = _correlations(ren, excess, excess_t, max(widths))
     f_mu, f_nu = [], []
-    for share, length in ((p_if, lengths[0]), (1.0 - p_if, lengths[1])):
-        width = int(math.ceil(length))
-        land = share * _correlate(h, excess, width)
-        land_t = share * (_correlate(h, excess_t, width)
-                          + m * dt * _correlate(h1, excess, width))
+    for share, length, width in zip((p_if, 1.0 - p_if), lengths, widths):
+        land = share * np.maximum(c_x[:width], 0.0)
+        land_t = share * np.maximum(c_xt[:width] + m * dt * c1_x[:width], 0.0)
         mass = _to_phase(land, length, m)
         f_mu.append(mass)
         f_nu.append(_to_phase(land_t, length, m) + mass * idx * dt)
