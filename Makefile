@@ -21,8 +21,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/foreco demo
 
+# two worker processes (the CI machine has 2 cores), a test file per worker: 5 min instead of
+# 13.5 serially (measured, issue 15); plain `pytest` stays serial
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadfile
 
 # the ns-3 backend's tests, in an environment of their own (the ns3 wheel is ~520 MB)
 NS3_VENV ?= .venv-ns3
