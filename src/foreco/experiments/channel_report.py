@@ -159,7 +159,7 @@ def run_channel_report(scenario: ChannelScenario, output_dir: str | Path | None 
 
         caption = f"foreco {payload['foreco_version']}, seed {scenario.seed}, config {payload['config_hash']}"
         path = plot_channel(model, result["delays_s"], scenario.deadline, folder / "channel.png",
-                            caption)
+                            caption, service=scenario.service)
         print(f"figure: {path}", file=out)
     elif figure:
         print("note: matplotlib is not installed, no figure (pip install 'foreco[plot]')", file=out)

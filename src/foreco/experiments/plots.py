@@ -218,11 +218,26 @@ def plot_burst_trajectory(test: Trajectory, plan: ControlledRun,
     return _save(fig, path)
 
 
+def _exact_branch(model: Any, j: int, n: int, seed: int = 0) -> np.ndarray:
+    """Service times of frames delivered after j retransmissions under the exact law:
+    ``T_s + j T_c + sum_{k<=j} sigma_k c_k``, ``c_k ~ U{0 .. W_k - 1}``."""
+    from foreco.channel.queue import ExactService
+
+    law = ExactService.from_model(model)
+    rng = np.random.default_rng([seed, j])
+    sigma = np.broadcast_to(np.asarray(law.decrement_s, dtype=float), law.windows.shape)
+    total = np.full(n, law.success_s + j * law.collision_s)
+    for k in range(j + 1):
+        total += sigma[k] * rng.integers(0, int(law.windows[k]), n)
+    return total
+
+
 def plot_channel(model: Any, delays_s: np.ndarray, deadline_s: float, path: Path,
-                 caption: str = "") -> Path:
-    """Left: MAC service-time law per number of retransmissions (the hyperexponential
-    branches, weighted by a_j) and the sampled end-to-end command delays; right: the a_j bars
-    with the loss probability."""
+                 caption: str = "", service: str = "exact") -> Path:
+    """Left: MAC service-time law per number of retransmissions (weighted by a_j: the exact
+    law's branches, sampled, or the paper's hyper-exponential densities with ``service=
+    "hexp"``) and the sampled end-to-end command delays; right: the a_j bars with the loss
+    probability."""
     plt = _pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
     means = np.asarray(model.mean_delay_s)
@@ -231,15 +246,21 @@ def plot_channel(model: Any, delays_s: np.ndarray, deadline_s: float, path: Path
     upper = max(float(np.percentile(finite, 99.9)) if finite.size else 0.0, 5 * means.max(), deadline_s)
     t = np.geomspace(max(means.min() / 50, 1e-6), upper, 400)
     cmap = plt.get_cmap("viridis")
+    bins = np.geomspace(t[0], t[-1], 61)
+    per_log = 60 / np.log(t[-1] / t[0])
     for j, (weight, mean) in enumerate(zip(a[:-1], means)):
         if weight <= 0:
             continue
-        # density of delay in log-time: a_j * t * exp(-t/E_j) / E_j
-        left.plot(t * 1e3, weight * t / mean * np.exp(-t / mean), color=cmap(j / max(1, means.size - 1)),
-                  label=f"{j} RTX (a={weight:.3g}, E={mean * 1e3:.2f} ms)")
+        colour = cmap(j / max(1, means.size - 1))
+        label = f"{j} RTX (a={weight:.3g}, E={mean * 1e3:.2f} ms)"
+        if service == "hexp":   # density of delay in log-time: a_j * t * exp(-t/E_j) / E_j
+            left.plot(t * 1e3, weight * t / mean * np.exp(-t / mean), color=colour, label=label)
+            continue
+        counts, _ = np.histogram(_exact_branch(model, j, 20_000), bins=bins)
+        left.stairs(weight * counts / 20_000 * per_log, bins * 1e3, color=colour, label=label)
     if finite.size:
-        left.hist(finite * 1e3, bins=np.geomspace(t[0] * 1e3, t[-1] * 1e3, 61), density=False,
-                  weights=np.full(finite.size, 1.0 / delays_s.size) * 60 / np.log(t[-1] / t[0]),
+        left.hist(finite * 1e3, bins=bins * 1e3, density=False,
+                  weights=np.full(finite.size, 1.0 / delays_s.size) * per_log,
                   histtype="step", color="black", label="sampled command delay (queue)")
     left.axvline(deadline_s * 1e3, color="red", ls="--", label=f"deadline {deadline_s * 1e3:g} ms")
     left.set_xscale("log")
