@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import functools
 import types
 from typing import Any
 
-__all__ = ["rebind"]
+__all__ = ["njit_cached", "rebind"]
+
+
+@functools.cache
+def njit_cached(function: Any) -> Any:
+    """``function`` compiled by numba (``njit``, cached on disk, without the GIL), once per
+    process; numba is imported here, at the first call (``import foreco`` must not load it)."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(function)
 
 
 def rebind(function: Any, **names: Any) -> Any:

@@ -392,16 +392,10 @@ def _exact_kernel(branch, u, windows, success_s, collision_s, decrement_s,
             lost[i] = True
 
 
-_NUMBA_EXACT: Any = None
-
-
 def _numba_exact() -> Any:
-    global _NUMBA_EXACT
-    if _NUMBA_EXACT is None:
-        import numba  # lazy: `import foreco` must not import numba
+    from foreco.jit import njit_cached
 
-        _NUMBA_EXACT = numba.njit(cache=True, nogil=True)(_exact_kernel)
-    return _NUMBA_EXACT
+    return njit_cached(_exact_kernel)
 
 
 def _exact_numpy(branch: np.ndarray, u: np.ndarray, windows: np.ndarray, success_s: float,
@@ -482,16 +476,10 @@ def _lindley_kernel(arrivals, service, queue_size, ring, departures, admitted): 
         count += 1
 
 
-_NUMBA_KERNEL: Any = None
-
-
 def _numba_kernel() -> Any:
-    global _NUMBA_KERNEL
-    if _NUMBA_KERNEL is None:
-        import numba  # lazy: `import foreco` must not import numba
+    from foreco.jit import njit_cached
 
-        _NUMBA_KERNEL = numba.njit(cache=True, nogil=True)(_lindley_kernel)
-    return _NUMBA_KERNEL
+    return njit_cached(_lindley_kernel)
 
 
 def _resolve_engine(engine: object) -> str:

@@ -147,16 +147,10 @@ def lag_sum_step(window: np.ndarray, weights_t: np.ndarray, intercept: np.ndarra
     return np.add.accumulate(terms, axis=0)[-1]
 
 
-_NUMBA_KERNEL: Any = None
-
-
 def _numba_kernel() -> Any:
-    global _NUMBA_KERNEL
-    if _NUMBA_KERNEL is None:
-        import numba  # lazy: `import foreco` must not import numba
+    from foreco.jit import njit_cached
 
-        _NUMBA_KERNEL = numba.njit(cache=True, nogil=True)(_linear_recovery)
-    return _NUMBA_KERNEL
+    return njit_cached(_linear_recovery)
 
 
 def have_numba() -> bool:
