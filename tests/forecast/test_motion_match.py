@@ -50,25 +50,31 @@ def test_registered_and_made_by_name():
                                                                      "eps": 1e-9}
 
 
+def planned_error(model, segment: np.ndarray, start: int, misses: int) -> float:
+    forecast = model.plan(segment[:start], misses)
+    return float(np.sqrt(np.mean((forecast - segment[start:start + misses]) ** 2)))
+
+
 @pytest.mark.parametrize("misses", [50, 100])
-def test_chained_over_a_long_burst_beats_hold_and_var_on_a_repeated_motion(misses):
+def test_plan_over_a_long_burst_beats_hold_var_and_its_own_chain(misses):
     # the motion without pauses: from inside a pause, a window of 5 still commands cannot say
-    # when the operator moves on, and a chain of MotionMatch forecasts stays there like Hold
-    # (measured on dwell=15: bursts starting in a pause, MotionMatch ~ Hold > VAR)
+    # when the operator moves on
     segments = pick_and_place(7, dwell=0)
     train, test = segments[:6], segments[6]
     models = {"mm": MotionMatch().fit(train), "hold": Hold().fit(train),
               "var": VAR(lags=5).fit(train)}
-    errors = {name: [] for name in models}
+    errors = {name: [] for name in (*models, "mm chain")}
     for start in (20, 50, 80, 110):  # inside the held-out segment's motions
         if start + misses > len(test):
             continue
         for name, model in models.items():
-            errors[name].append(chained_error(model, test, start, misses))
+            errors[name].append(planned_error(model, test, start, misses))
+        errors["mm chain"].append(chained_error(models["mm"], test, start, misses))
     mean = {name: float(np.mean(e)) for name, e in errors.items()}
-    # measured (seed 0): MotionMatch 0.010 / 0.012 RMSE, VAR(5) 0.059 / 0.048, Hold 0.39 /
-    # 0.63 over 50 / 100 misses
+    # measured (seed 0): plan 0.0104 / 0.0111 RMSE, its chain 0.0136 / 0.042, VAR(5) 0.059 /
+    # 0.048, Hold 0.39 / 0.63 over 50 / 100 misses (VAR's plan is its chain)
     assert mean["mm"] < 0.5 * mean["var"], mean
+    assert mean["mm"] < 0.9 * mean["mm chain"], mean
     assert mean["mm"] < 0.1 * mean["hold"], mean
 
 
@@ -100,18 +106,51 @@ def test_one_step_form_equals_the_batch_form(engine):
     for start in rng.choice(np.arange(10, n - 60), size=12, replace=False):
         delays[start:start + rng.integers(1, 50)] = np.inf
     delays[rng.random(n) < 0.05] = np.inf  # and scattered single misses
+    # the one-step form and its batch form: the same bits
+    windows = np.stack([q[i - model.lags:i] for i in range(model.lags, n, 3)])
+    np.testing.assert_array_equal(model._predict_next_batch(windows),
+                                  np.stack([model._predict_next(w) for w in windows]))
+    # the recovery rule executes each burst's plan, made at its first miss from the window of
+    # executed commands before it (real ones here: every burst follows an on-time slot)
     batch = simulate_detailed(q, delays, model, 0.01, engine="python")
-    # the one-step form: one _predict_next per missed slot, in slot order, on the executed chain
-    executed = q.copy()
-    for i in np.flatnonzero(delays > 0.01):
-        executed[i] = executed[i - 1] if i < model.lags else model._predict_next(
-            executed[i - model.lags:i])
+    executed, missed = q.copy(), delays > 0.01
+    for i in np.flatnonzero(missed):
+        if i < model.lags:
+            executed[i] = executed[i - 1] if i else q[0]
+        elif not missed[i - 1] or i - 1 < model.lags:
+            origin, plan = i, model.plan(executed[:i], 256)
+            executed[i] = plan[0]
+        else:
+            executed[i] = plan[i - origin]
     np.testing.assert_array_equal(batch.executed, executed)
-    # the public predict() chains the same way
-    start = int(np.flatnonzero(delays[100:] > 0.01)[0]) + 100
-    length = int(np.argmax(delays[start:] <= 0.01))
-    np.testing.assert_array_equal(model.predict(executed[:start], length),
-                                  executed[start:start + length])
+    # a plan's first command is the one-step forecast
+    start = int(np.flatnonzero(missed[100:])[0]) + 100
+    np.testing.assert_array_equal(model.plan(q[:start], 3)[0], model.predict(q[:start], 1)[0])
+
+
+def test_step_wise_core_executes_the_batch_form_plans():
+    from foreco.recovery.core import RecoveryCore
+
+    segments = pick_and_place(6, seed=4)
+    model = MotionMatch().fit(segments[:5])
+    q = segments[5]
+    rng = np.random.default_rng(2)
+    delays = np.where(rng.random(len(q)) < 0.3, np.inf, 0.001)
+    delays[60:140] = np.inf                       # and one long burst
+    batch = simulate_detailed(q, delays, model, 0.01, period_s=0.01)
+    core = RecoveryCore(model, 0.01, initial=q[0])
+    rows, spreads = [], []
+    for i in range(len(q)):
+        if np.isfinite(delays[i]):
+            core.on_command(i, q[i], i * 0.01 + delays[i])
+        rows.append(core.tick(i)[0])
+        spreads.append(core.forecast_spread)
+    assert core.engine == "stream"
+    np.testing.assert_array_equal(np.array(rows), batch.executed)
+    # the telemetry's spread: the plan's, on forecast slots only, growing along the burst
+    assert all(s is None for s, d in zip(spreads, delays) if np.isfinite(d))
+    burst = np.array([np.max(s) for s in spreads[61:140]])
+    assert burst[-1] > burst[0] >= 0
 
 
 @pytest.mark.skipif(len(ENGINES) < 2, reason="numba is not installed: one engine only")

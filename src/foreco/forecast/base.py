@@ -393,6 +393,10 @@ class Forecaster:
         """One-step forecasts for (N, R, d) windows -> (N, d); override to vectorise."""
         return np.stack([self._predict_next(w) for w in windows])
 
+    #: True for a model whose burst forecast is a plan made once from the real history
+    #: (:meth:`plan`), not its one-step forecast fed back (the recovery rule asks for it)
+    plans: ClassVar[bool] = False
+
     def _check_history(self, history: Any) -> np.ndarray:
         array = as_trajectory_array(history, "history", min_rows=self.history_length)
         if array.shape[1] != self.n_features_:
@@ -451,10 +455,35 @@ class Forecaster:
         Optional: a model that can say how much its evidence disagrees about the next command
         returns an ndarray of shape (d,) in the commands' unit (:class:`~foreco.forecast.
         motion_match.MotionMatch`: the weighted standard deviation of its neighbours' moves;
-        :class:`~foreco.forecast.var.VAR`: the residuals' standard deviation, and
-        ``chain_spread`` along a chain); the default, for models that give none, is None. Nothing in the recovery rule reads it
-        yet (meant for a policy that fades earlier when the spread is large).
+        :class:`~foreco.forecast.var.VAR`: the residuals' standard deviation); the default,
+        for models that give none, is None. Along a burst see :meth:`plan_with_spread`.
         """
+        return None
+
+    def plan(self, history: Any, steps: int) -> np.ndarray:
+        """The commands this model would inject over a burst of ``steps`` misses that starts
+        after ``history``, shape (steps, d). By default the chain, ``predict(history, steps)``;
+        a model with ``plans = True`` (:class:`~foreco.forecast.motion_match.MotionMatch`)
+        forecasts the whole burst from the real history instead, and the recovery rule
+        executes that plan rather than feeding its forecasts back."""
+        return self.plan_with_spread(history, steps)[0]
+
+    def plan_with_spread(self, history: Any, steps: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`plan` and its spread, per step and joint (steps, d) in the commands' unit,
+        or None for a model that reports none (VAR: its residual covariance propagated along
+        the chain; MotionMatch: how much its matches' futures disagree)."""
+        check_is_fitted(self)
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ValueError(f"'steps' must be an int >= 1, got {steps!r}")
+        return self._plan(self._check_history(history), int(steps))
+
+    def _plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`plan_with_spread` from a validated (R, d) window."""
+        return self._predict_steps(window, steps), self.burst_spread(steps)
+
+    def burst_spread(self, steps: int) -> np.ndarray | None:
+        """The spread (steps, d) of a chain after 1 .. ``steps`` misses when it does not
+        depend on the history (VAR's), else None (the default)."""
         return None
 
     def observe(self, window: np.ndarray, actual: np.ndarray) -> None:

@@ -8,14 +8,18 @@ What is indexed
 ---------------
 A window is the last R commands ``w`` (R = ``lags``, oldest first) of one segment. Its key is
 
-    ``[w[0] / s, w[1] / s, ..., w[R-1] / s, (w[R-1] - w[R-2]) / v]``
+    ``[w[R-1] / s, (w[R-1] - w[0]) / ((R - 1) v)]``
 
-with ``s`` each joint's standard deviation over the training commands (absolute positions: on
-a repeated task they say *where in the task* the arm is) and ``v`` each joint's standard
-deviation of the one-period differences inside the segments (the velocity, so that it weighs
-as much as one position row and is not lost next to the positions). A joint whose deviation is
-zero (it never moves) is scaled by 1. With ``lags = 1`` there is no difference in the window and
-the key is the position alone. The Euclidean distance between keys is the match distance.
+the pose and the window's mean velocity, with ``s`` each joint's standard deviation over the
+training commands (absolute positions: on a repeated task they say *where in the task* the arm
+is) and ``v`` each joint's standard deviation of the one-period differences inside the segments
+(so that the velocity weighs as much as the pose). A joint whose deviation is zero (it never
+moves) is scaled by 1. With ``lags = 1`` the key is the pose alone. The Euclidean distance
+between keys is the match distance. 2d entries, not R d: the first form of this model keyed on
+all R poses and the last difference (36 entries for the Piper's 6 joints), where a k-d tree
+barely prunes (median nearest distance 1.45 scaled units, p50 170 us a query) and the R - 1
+older poses say little the mean velocity does not; measured on the Piper recording, the
+2d key's followed forecast is better at every burst length (docs/long_outages.md).
 
 Future of a window, and the segment-end rule
 --------------------------------------------
@@ -37,7 +41,24 @@ last pose), the forecast is ``w[-1] + sum_j a_j delta_j`` with ``a_j = u_j / sum
 An exact match (distance 0) gets weight ``1 / eps`` and dominates. The weighted sums are
 accumulated in neighbour order (``cumsum``), the same operations whatever the number of windows,
 so the one-step form (:meth:`_predict_next`) and the batched form (:meth:`_predict_next_batch`,
-which the recovery rule's batch engine calls) give identical bits.
+which the recovery rule's batch engine calls) give identical bits. ``predict(history, steps)``
+chains that one-step forecast, as every forecaster does (the contract).
+
+Plan: following the neighbours through a burst
+----------------------------------------------
+Re-querying on its own chained forecasts drifts: the k matches' mean move is slower than any
+one of them, the next key finds slower windows, and within a second the chain has stopped where
+the operator has not (measured on the Piper recording: docs/long_outages.md). So over a burst
+the recovery rule asks for :meth:`plan` instead (``plans = True``): the k neighbours found from
+the last *real* window are followed along their own futures,
+
+    ``plan[h] = w[-1] + sum_j a_j (commands_[min(last_j + h, stop_j - 1)] - commands_[last_j])``
+
+for h = 1 .. steps, never past a neighbour's segment end (a neighbour whose segment ends rests
+at its last pose, as that operator did). ``plan[0]`` is the one-step forecast. The plan's
+spread (:meth:`plan_with_spread`) is the weighted standard deviation of the k aligned futures
+per step and joint: how much the past repetitions disagree about where the operator is h
+steps on.
 
 Query engines
 -------------
@@ -55,7 +76,8 @@ Spread
 ------
 :meth:`forecast_spread` gives, per joint, the weighted standard deviation of the neighbours'
 displacements around their weighted mean, ``sqrt(sum_j a_j (delta_j - mean)^2)``: how much the
-k matches disagree about the next move (0 when they agree, or for an exact match).
+k matches disagree about the next move (0 when they agree, or for an exact match); the plan's
+spread is the same along the followed futures.
 """
 
 from __future__ import annotations
@@ -76,9 +98,10 @@ class MotionMatch(Forecaster):
     Parameters
     ----------
     lags : int
-        History length R of a window (its key: R positions and the last difference).
+        History length R of a window (its key: the pose and the mean velocity over R).
     k : int
-        Neighbours per forecast.
+        Neighbours per forecast (16: on the Piper recording 8 to 64 are within 5 % of each
+        other over bursts of 25 to 100 misses, docs/long_outages.md).
     eps : float
         Added to each distance before inverting (in units of the scaled key; > 0).
 
@@ -90,18 +113,19 @@ class MotionMatch(Forecaster):
         Row in ``commands_`` of each indexed window's last command.
     stop_ : ndarray of int64, shape (N,)
         Row one past the end of that window's segment (its future: ``commands_[last_+1:stop_]``).
-    scale_ : ndarray of shape (R*d + d,) (``R*d`` for ``lags = 1``)
-        What each key entry is divided by (positions: ``s`` per joint, R times; then ``v``).
+    scale_ : ndarray of shape (2d,) (``d`` for ``lags = 1``)
+        What each key entry is divided by (the pose: ``s`` per joint; the velocity: ``v``).
     """
 
     name = "motionmatch"
+    plans = True
     _param_names = ("lags", "k", "eps")
     _state_names = ("commands_", "last_", "stop_", "scale_")
 
     #: ``"auto"`` (numba when installed), ``"numba"`` or ``"scipy"``: see the module notes
     query_engine: str = "auto"
 
-    def __init__(self, lags: int = 5, k: int = 8, eps: float = 1e-9) -> None:
+    def __init__(self, lags: int = 5, k: int = 16, eps: float = 1e-9) -> None:
         self.lags = lags
         self.k = k
         self.eps = eps
@@ -117,7 +141,7 @@ class MotionMatch(Forecaster):
 
     @property
     def _key_size(self) -> int:
-        return self.n_features_ * (self.lags + (1 if self.lags > 1 else 0))
+        return self.n_features_ * (2 if self.lags > 1 else 1)
 
     def _fit(self, y: np.ndarray) -> None:
         self._fit_segments([y])
@@ -138,8 +162,7 @@ class MotionMatch(Forecaster):
             raise ConfigError(f"'k' is {self.k} but the training data give only {len(last)} "
                               f"windows of {lags} commands with a next command (fit on more "
                               f"data or choose k <= {len(last)})")
-        position = _safe_scale(np.std(commands, axis=0))
-        scale = [np.tile(position, lags)]
+        scale = [_safe_scale(np.std(commands, axis=0))]
         if lags > 1:
             steps = np.vstack([np.diff(s, axis=0) for s in segments])
             scale.append(_safe_scale(np.std(steps, axis=0)))
@@ -197,21 +220,12 @@ class MotionMatch(Forecaster):
 
     # -- forecast -----------------------------------------------------------------------------
     def _keys(self, windows: np.ndarray) -> np.ndarray:
-        """Keys of (N, R, d) windows -> (N, F)."""
-        flat = windows.reshape(len(windows), -1)
+        """Keys of (N, R, d) windows -> (N, F): the pose, and the mean velocity over R."""
+        pose = windows[:, -1]
         if self.lags > 1:
-            flat = np.concatenate([flat, windows[:, -1] - windows[:, -2]], axis=1)
-        return flat * self._inverse
-
-    def _neighbours(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised weights (N, k) and moves (N, k, d) of each window's k nearest."""
-        dist, index = self._tree.query(self._keys(windows), k=int(self.k))
-        n = len(windows)
-        dist, index = np.reshape(dist, (n, -1)), np.reshape(index, (n, -1))
-        weight = 1.0 / (dist + self.eps)
-        # sequential sums (cumsum): the same bits for one window as for many
-        weight /= np.cumsum(weight, axis=1)[:, -1:]
-        return weight, self._moves[index]
+            velocity = (windows[:, -1] - windows[:, 0]) / (self.lags - 1)
+            pose = np.concatenate([pose, velocity], axis=1)
+        return pose * self._inverse
 
     def _forecast_rows(self, windows: np.ndarray, spread: bool) -> tuple[np.ndarray, np.ndarray]:
         """Forecasts (N, d) of (N, R, d) windows, and the spreads (N, d) (zeros unless asked)."""
@@ -221,7 +235,8 @@ class MotionMatch(Forecaster):
             out, spreads = np.empty((n, d)), np.zeros((n, d) if spread else (0, d))
             _numba_match()(windows, *flat, out, spreads)
             return out, spreads
-        weight, moves = self._neighbours(windows)
+        weight, index = self._nearest(windows)
+        moves = self._moves[index]
         mean = np.cumsum(weight[:, :, None] * moves, axis=1)[:, -1]
         spreads = np.zeros((0, d))
         if spread:
@@ -247,6 +262,37 @@ class MotionMatch(Forecaster):
         check_is_fitted(self)
         forecast, spread = self._forecast_rows(self._check_history(history)[None], True)
         return forecast[0], spread[0]
+
+
+    def _plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The followed neighbours' futures (the module notes) and their weighted spread."""
+        weight, index = self._nearest(window[None])
+        last, stop = self.last_[index[0]], self.stop_[index[0]]
+        rows = np.minimum(last[:, None] + np.arange(1, steps + 1), stop[:, None] - 1)
+        moves = self.commands_[rows] - self.commands_[last][:, None, :]   # (k, steps, d)
+        a = weight[0][:, None, None]
+        mean = np.cumsum(a * moves, axis=0)[-1]
+        dev = moves - mean
+        spread = np.sqrt(np.cumsum(a * dev * dev, axis=0)[-1])
+        return window[-1] + mean, spread
+
+    def _nearest(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised weights (N, k) and indexed-window numbers (N, k) of the k nearest, by
+        the same search the forecast uses (numba or scipy, ``query_engine``)."""
+        flat = self._kernel_arrays()
+        if flat is None:
+            dist, index = self._tree.query(self._keys(windows), k=int(self.k))
+            n = len(windows)
+            dist, index = np.reshape(dist, (n, -1)), np.reshape(index, (n, -1))
+        else:
+            n, k = len(windows), int(self.k)
+            dist, index = np.empty((n, k)), np.empty((n, k), dtype=np.int64)
+            _numba_nearest()(windows, *flat[:3], flat[4], *flat[6:], dist, index)
+            index = self._tree.indices[index]      # leaf order -> window number
+        weight = 1.0 / (dist + self.eps)
+        # sequential sums (cumsum): the same bits for one window as for many
+        weight /= np.cumsum(weight, axis=1)[:, -1:]
+        return weight, index
 
 
 def _safe_scale(std: np.ndarray) -> np.ndarray:
@@ -278,72 +324,102 @@ def _flatten(tree: cKDTree) -> tuple[np.ndarray, ...]:
     return dims, splits, lesser, greater, start, end
 
 
+def _window_key(windows, row, inverse, lags, key):  # noqa: ANN001
+    """The key of ``windows[row]`` into ``key`` (the pose, then the mean velocity over R)."""
+    d = windows.shape[2]
+    for j in range(d):
+        key[j] = windows[row, lags - 1, j] * inverse[j]
+    if key.shape[0] > d:
+        for j in range(d):
+            key[d + j] = (windows[row, lags - 1, j] - windows[row, 0, j]) / (lags - 1) \
+                * inverse[d + j]
+
+
+def _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,  # noqa: ANN001
+            stack_node, stack_bound):
+    """Exact depth-first k-nearest search of ``key`` over the flattened tree: ``best`` gets
+    the k squared distances, nearest first, ``which`` their rows in ``keys`` (leaf order). A
+    subtree is skipped when the squared distance to its splitting plane, or its parent's
+    bound, is not below the k-th best so far."""
+    size = keys.shape[1]
+    for m in range(k):
+        best[m] = np.inf
+        which[m] = -1
+    top = 0
+    stack_node[0] = 0
+    stack_bound[0] = 0.0
+    while top >= 0:
+        node = stack_node[top]
+        bound = stack_bound[top]
+        top -= 1
+        if bound >= best[k - 1]:
+            continue
+        dim = dims[node]
+        if dim < 0:
+            for p in range(start[node], end[node]):
+                dist2 = 0.0
+                for m in range(size):
+                    diff = key[m] - keys[p, m]
+                    dist2 += diff * diff
+                if dist2 < best[k - 1]:
+                    slot = k - 1
+                    while slot > 0 and best[slot - 1] > dist2:
+                        best[slot] = best[slot - 1]
+                        which[slot] = which[slot - 1]
+                        slot -= 1
+                    best[slot] = dist2
+                    which[slot] = p
+            continue
+        gap = key[dim] - splits[node]
+        if gap < 0.0:
+            near, far = lesser[node], greater[node]
+        else:
+            near, far = greater[node], lesser[node]
+        top += 1
+        stack_node[top] = far
+        stack_bound[top] = max(bound, gap * gap)
+        top += 1
+        stack_node[top] = near
+        stack_bound[top] = bound
+
+
+def _nearest_rows(windows, inverse, lags, k, keys, dims, splits, lesser,  # noqa: ANN001
+                  greater, start, end, dist, index):
+    """Distances (N, k) and leaf-order rows (N, k) of each window's k nearest keys."""
+    key = np.empty(keys.shape[1])
+    best = np.empty(k)
+    which = np.empty(k, dtype=np.int64)
+    stack_node = np.empty(len(dims) + 1, dtype=np.int64)
+    stack_bound = np.empty(len(dims) + 1)
+    for row in range(windows.shape[0]):
+        _window_key(windows, row, inverse, lags, key)
+        _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,
+                stack_node, stack_bound)
+        for m in range(k):
+            dist[row, m] = np.sqrt(best[m])
+            index[row, m] = which[m]
+
+
 def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  # noqa: ANN001
            greater, start, end, out, spreads):
     """Compiled k-nearest forecast of each window (numba source; see the module notes).
 
-    ``keys``/``moves`` are in the tree's leaf order. For each window: its key, an exact
-    depth-first k-nearest search (a subtree is skipped when the squared distance to its
-    splitting plane, or its parent's bound, is not below the k-th best so far), then the
-    inverse-distance weights and the weighted move, summed in neighbour order (nearest first).
-    ``spreads`` of shape (N, d) also gets the weighted standard deviation; (0, d): not asked.
+    ``keys``/``moves`` are in the tree's leaf order. For each window: its key, the exact
+    k-nearest search, then the inverse-distance weights and the weighted move, summed in
+    neighbour order (nearest first). ``spreads`` of shape (N, d) also gets the weighted
+    standard deviation; (0, d): not asked.
     """
-    n, _, d = windows.shape
-    size = keys.shape[1]
-    flat_size = lags * d
-    key = np.empty(size)
+    d = windows.shape[2]
+    key = np.empty(keys.shape[1])
     best = np.empty(k)
     which = np.empty(k, dtype=np.int64)
     weight = np.empty(k)
     stack_node = np.empty(len(dims) + 1, dtype=np.int64)
     stack_bound = np.empty(len(dims) + 1)
-    for row in range(n):
-        for r in range(lags):
-            for j in range(d):
-                key[r * d + j] = windows[row, r, j] * inverse[r * d + j]
-        if size > flat_size:
-            for j in range(d):
-                key[flat_size + j] = (windows[row, lags - 1, j]
-                                      - windows[row, lags - 2, j]) * inverse[flat_size + j]
-        for m in range(k):
-            best[m] = np.inf
-            which[m] = -1
-        top = 0
-        stack_node[0] = 0
-        stack_bound[0] = 0.0
-        while top >= 0:
-            node = stack_node[top]
-            bound = stack_bound[top]
-            top -= 1
-            if bound >= best[k - 1]:
-                continue
-            dim = dims[node]
-            if dim < 0:
-                for p in range(start[node], end[node]):
-                    dist2 = 0.0
-                    for m in range(size):
-                        diff = key[m] - keys[p, m]
-                        dist2 += diff * diff
-                    if dist2 < best[k - 1]:
-                        slot = k - 1
-                        while slot > 0 and best[slot - 1] > dist2:
-                            best[slot] = best[slot - 1]
-                            which[slot] = which[slot - 1]
-                            slot -= 1
-                        best[slot] = dist2
-                        which[slot] = p
-                continue
-            gap = key[dim] - splits[node]
-            if gap < 0.0:
-                near, far = lesser[node], greater[node]
-            else:
-                near, far = greater[node], lesser[node]
-            top += 1
-            stack_node[top] = far
-            stack_bound[top] = max(bound, gap * gap)
-            top += 1
-            stack_node[top] = near
-            stack_bound[top] = bound
+    for row in range(windows.shape[0]):
+        _window_key(windows, row, inverse, lags, key)
+        _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,
+                stack_node, stack_bound)
         total = 0.0
         for m in range(k):
             weight[m] = 1.0 / (np.sqrt(best[m]) + eps)
@@ -363,18 +439,32 @@ def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  #
                 spreads[row, j] = np.sqrt(var)
 
 
-_NUMBA_MATCH: Any = None
-_NUMBA_MISSING = False
+def _compiled() -> Any:
+    """(match, nearest) compiled, or None without numba (imported lazily)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return None
+    from foreco.jit import njit_cached, rebind
+
+    key, search = njit_cached(_window_key), njit_cached(_search)
+    match = njit_cached(rebind(_match, _window_key=key, _search=search))
+    nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search))
+    return match, nearest
+
+
+_COMPILED: Any = None
 
 
 def _numba_match() -> Any:
-    """:func:`_match` compiled, or None without numba (imported lazily)."""
-    global _NUMBA_MATCH, _NUMBA_MISSING
-    if _NUMBA_MATCH is None and not _NUMBA_MISSING:
-        try:
-            import numba
-        except ImportError:
-            _NUMBA_MISSING = True
-            return None
-        _NUMBA_MATCH = numba.njit(cache=True, nogil=True)(_match)
-    return _NUMBA_MATCH
+    """:func:`_match` compiled, or None without numba."""
+    global _COMPILED
+    if _COMPILED is None:
+        _COMPILED = _compiled() or False
+    return _COMPILED[0] if _COMPILED else None
+
+
+def _numba_nearest() -> Any:
+    """:func:`_nearest_rows` compiled (call only after :func:`_numba_match` found numba)."""
+    _numba_match()
+    return _COMPILED[1]

@@ -259,6 +259,10 @@ class VAR(Forecaster):
         spread = self.chain_spread(1)
         return None if spread is None else spread[0]
 
+    def burst_spread(self, steps: int) -> np.ndarray | None:
+        """:meth:`chain_spread` (the spread of a chain does not depend on its history)."""
+        return self.chain_spread(steps)
+
     def chain_spread(self, steps: int) -> np.ndarray | None:
         """Standard deviation per joint of the forecast error after 1 .. ``steps`` chained
         forecasts, shape (steps, d): the residual covariance propagated along the chain,

@@ -156,7 +156,7 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
     if np.any(np.isnan(delays)) or np.any(delays < 0):
         raise DataError("'delays_s' must be >= 0 (inf for lost), found NaN or a negative delay")
     start = commands[0] if initial is None else _check_initial(initial, d)
-    if (policy is not None and not policy.is_plain) or forecaster.online:
+    if (policy is not None and not policy.is_plain) or forecaster.online or forecaster.plans:
         return _simulate_policy(commands, delays, forecaster, deadline, start,
                                 policy or RecoveryPolicy(), period_s, sender, engine, kind)
     missed = delays > deadline
@@ -315,6 +315,11 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
             missed = delays > deadline
             return SimulationResult(*policy_recovery(commands, missed, start, forecaster, policy,
                                                      period, "numba"))
+    if period_s is None and policy.is_plain and not forecaster.online:
+        # a planning forecaster under the paper's rule: nothing the rule does reads the
+        # period (no limits, no late command is used); it only places late arrivals, which
+        # then merely end the block copies early
+        period_s = max(deadline, 1e-3)
     period = _check_period(period_s)
     n, d = commands.shape
     stream = RecoveryStream(forecaster, start, period, policy)
@@ -439,6 +444,11 @@ class RecoveryCore:
                               "foreco.recovery.calibrate(forecaster, validation, period_s)")
         self._lags = forecaster.history_length
         self._fast = self._fast_kernel(forecaster, start, period, engine)
+        self._spread_table = None
+        if self._fast is not None and not isinstance(forecaster, Hold):
+            fade = self.policy.fade
+            self._spread_table = forecaster.burst_spread(
+                fade.stop_after if fade is not None else 256)
         stream = None if self._fast is not None else RecoveryStream(forecaster, start, period,
                                                                     self.policy)
         self._stream = stream
@@ -481,6 +491,24 @@ class RecoveryCore:
         if self._fast is not None:
             self._fast.update_counters(self._counters)
         return self._counters
+
+    @property
+    def forecast_spread(self) -> np.ndarray | None:
+        """Per joint, the spread of the forecast the latest slot executed, in the commands'
+        unit (None: the slot was not a forecast, or the forecaster reports no spread): a
+        MotionMatch plan's, or a VAR chain's at the burst's depth
+        (:meth:`~foreco.forecast.base.Forecaster.plan_with_spread`). Coasting slots report
+        none. On the compiled path a slot where fade's guard replaced the chain still reports
+        the chain's spread (the stream reports none)."""
+        if self._stream is not None:
+            return self._stream.forecast_spread
+        if self._last_status is not Status.FORECAST or self._spread_table is None:
+            return None
+        burst, fade = self.counters.current_burst, self.policy.fade
+        if not 1 <= burst <= len(self._spread_table) or (
+                fade is not None and fade.coast and burst > fade.after):
+            return None
+        return self._spread_table[burst - 1].copy()
 
     @property
     def next_slot(self) -> int:

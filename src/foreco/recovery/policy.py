@@ -83,6 +83,13 @@ class Fade:
     every second difference of the window the forecaster reads, not only the proposal's, so
     a window that splices a burst's forecasts and the real commands that ended it (a jump no
     operator made) is never extrapolated.
+
+    ``spread_limit`` (rad, off by default): fade starts earlier, at the first miss whose
+    forecast spread (the forecaster's own along the burst, :meth:`~foreco.forecast.base.
+    Forecaster.plan_with_spread`: largest over joints) is above it, if that comes before ``after``. The
+    spread is known when the burst starts (a VAR's grows with the depth alone; a
+    MotionMatch plan's depends on how much its matches disagree), so the rule is decided then.
+    A forecaster that reports no spread is unaffected.
     """
 
     after: int = 10
@@ -93,6 +100,7 @@ class Fade:
     guard_velocity: float = 1.0
     coast: bool = False
     guard_window: bool = False
+    spread_limit: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.after, bool) or not isinstance(self.after, (int, np.integer)) \
@@ -116,6 +124,10 @@ class Fade:
                 float(self.guard_acceleration) > 0 and math.isfinite(float(self.guard_acceleration))):
             raise ConfigError(f"'fade.guard_acceleration' must be a finite number > 0, got "
                               f"{self.guard_acceleration!r}")
+        if self.spread_limit is not None and (isinstance(self.spread_limit, bool) or not (
+                math.isfinite(float(self.spread_limit)) and float(self.spread_limit) > 0)):
+            raise ConfigError(f"'fade.spread_limit' must be a finite number > 0 (rad) or "
+                              f"absent, got {self.spread_limit!r}")
         if not self.after <= self.hold_after <= self.stop_after:
             raise ConfigError("'fade' needs after <= hold_after <= stop_after, got "
                               f"{self.after}, {self.hold_after}, {self.stop_after}")

@@ -97,6 +97,10 @@ def kernel_refusal(forecaster: Forecaster, policy: RecoveryPolicy) -> str | None
         return f"the {name} adapts online (its update runs in Python)"
     if policy.rejoin is not None:
         return "'rejoin' plans with ruckig, which compiled code cannot call"
+    if getattr(forecaster, "plans", False):
+        return f"the {name} plans each burst (its plan is Python)"
+    if policy.fade is not None and policy.fade.spread_limit is not None:
+        return "'fade.spread_limit' reads the forecaster's spread (Python)"
     if policy.resync:
         return "'resync' rewrites the history with late commands (Python stream only)"
     if policy.piggyback is not None:

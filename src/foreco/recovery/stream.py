@@ -39,6 +39,9 @@ from foreco.errors import ConfigError
 from foreco.recovery.policy import LimitClamp, RecoveryPolicy, RejoinPlanner
 from foreco.recovery.stability import stabilised_form
 
+#: plan length of a planning forecaster without fade's horizon to bound the burst (slots)
+PLAN_STEPS = 256
+
 
 class Status(IntEnum):
     """What the robot executed in a slot."""
@@ -140,6 +143,22 @@ class RecoveryStream:
         self._piggy_seq = -1
         self._piggy: np.ndarray | None = None
         self._piggy_used = -1  # the last slot that executed a piggybacked forecast
+        # a planning forecaster (MotionMatch) forecasts the whole burst once, from the real
+        # window before its first miss; the plan covers fade's horizon (or PLAN_STEPS) and is
+        # made again from the window if a burst outlasts it
+        self._plans = bool(forecaster.plans) and not forecaster.online
+        self._plan_steps = PLAN_STEPS if policy.fade is None else policy.fade.stop_after
+        self._plan: np.ndarray | None = None
+        self._plan_spread: np.ndarray | None = None
+        self._plan_origin = 0
+        # a chain whose spread does not depend on the history (VAR): its table, once
+        self._chain_spread = (None if self._plans or self._is_hold or forecaster.online
+                              else forecaster.burst_spread(self._plan_steps))
+        self._spread_after: int | None = None  # fade's start moved earlier by the spread
+        self._slot_spread: np.ndarray | None = None
+        #: per joint, the spread of the forecast the latest slot executed (None: the slot was
+        #: not a forecast, or the forecaster reports no spread); the agent's telemetry
+        self.forecast_spread: np.ndarray | None = None
         #: called with a sequence number when a piggybacked forecast is needed but was offered
         #: without its values (the batch form computes them lazily)
         self.piggy_source: Callable[[int], np.ndarray | None] | None = None
@@ -180,6 +199,7 @@ class RecoveryStream:
         if self.policy.resync and self._count - self._lags <= seq < self._count:
             self._put(seq, command, own=False)
             self.counters.resynced += 1
+            self._plan = None   # a plan is made again from the corrected window
             # the forecasts made after it were fed a guess for this slot: redo them from the
             # truth, so the window stays one consistent chain (a VAR fitted on smooth motion
             # amplifies the kink of a true command spliced between stale forecasts)
@@ -210,9 +230,11 @@ class RecoveryStream:
     def execute(self, command: np.ndarray | None) -> tuple[np.ndarray, Status]:
         """Execute the next slot: ``command`` is its real command if it arrived in time."""
         own_motion = command is not None and self._verbatim >= 2
+        self._slot_spread = None
         if command is None:
             q, status, history = self._on_miss()
         else:
+            self._plan = None   # the burst is over: the next one plans from the truth
             q, status = self._on_time(command)
             history = command
             own_motion = own_motion and q is command
@@ -231,6 +253,7 @@ class RecoveryStream:
         verbatim = command is not None and q is command
         if command is not None:
             self._unreached = not verbatim
+        self.forecast_spread = self._slot_spread if status is Status.FORECAST else None
         self._record(q, history, status, verbatim=verbatim)
         return q, status
 
@@ -311,29 +334,58 @@ class RecoveryStream:
         last = self._executed[0]
         burst = self.counters.current_burst + 1
         fade = self.policy.fade
+        if burst == 1:
+            self._start_burst()
+        after = self._fade_after(fade)
         if fade is not None and fade.coast and self._approaching() \
-                and (burst > fade.after or self._diverged):
+                and (burst > after or self._diverged):
             return self._approach(fade, burst)
         if fade is not None and burst > fade.hold_after:
             status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
             return last.copy(), status, last.copy()
-        if fade is not None and fade.coast and burst > fade.after:
-            return self._coast(fade, burst)  # the chain is not read past 'after'
+        if fade is not None and fade.coast and burst > after:
+            return self._coast(fade, burst, after)  # the chain is not read past 'after'
         proposal, status = self._proposal()
         if fade is None or status is not Status.FORECAST:
             return proposal, status, proposal
         if self._diverged or self._implausible(proposal, fade):
             # the chain is running away: keep the executed velocity (fading it), as UR does
             self._diverged = True
+            self._slot_spread = None
             self.counters.guarded += 1
             if fade.coast and self._approaching():
                 return self._approach(fade, burst)
-            return self._coast(fade, burst)
-        if burst <= fade.after:
+            return self._coast(fade, burst, after)
+        if burst <= after:
             return proposal, status, proposal
         previous = self._history[(self._count - 1) % self._span]
-        gain = fade.factor ** (burst - fade.after)
+        gain = fade.factor ** (burst - after)
         return last + gain * (proposal - previous), status, proposal
+
+    def _start_burst(self) -> None:
+        """At a burst's first miss: make the plan of a planning forecaster, and find the
+        depth at which the spread passes ``fade.spread_limit`` (None: it does not)."""
+        self._plan, self._spread_after = None, None
+        spread = self._chain_spread
+        if self._plans and not self._is_hold and self._count >= self._lags \
+                and self._piggyback_for(self._count) is None:
+            self._make_plan()
+            spread = self._plan_spread
+        fade = self.policy.fade
+        if fade is not None and fade.spread_limit is not None and spread is not None:
+            wide = np.flatnonzero(np.max(spread, axis=1) > fade.spread_limit)
+            if len(wide):
+                self._spread_after = int(wide[0])  # misses before the first wide one
+
+    def _make_plan(self) -> None:
+        self._plan, self._plan_spread = self.forecaster._plan(self._window(), self._plan_steps)
+        self._plan_origin = self._count
+
+    def _fade_after(self, fade) -> int:  # noqa: ANN001
+        """Misses before fade starts: ``fade.after``, or earlier where the spread says so."""
+        if fade is None:
+            return 0
+        return fade.after if self._spread_after is None else min(fade.after, self._spread_after)
 
     def _approaching(self) -> bool:
         """The latest real command was not reached and the catch-up left a virtual operator
@@ -359,14 +411,14 @@ class RecoveryStream:
         status = Status.STOPPED if burst > fade.stop_after else Status.HOLD
         return q, status, q
 
-    def _coast(self, fade, burst: int) -> tuple[np.ndarray, Status, np.ndarray]:  # noqa: ANN001
+    def _coast(self, fade, burst: int, after: int) -> tuple[np.ndarray, Status, np.ndarray]:  # noqa: ANN001
         """Keep the executed velocity, decayed by ``factor`` past ``after`` misses; hold when
         that velocity is above ``guard_velocity`` (the executed motion was itself a jump)."""
         last = self._executed[0]
         step = last - self._executed[1]
         if np.any(np.abs(step) > fade.guard_velocity * self.period_s):
             return last.copy(), Status.HOLD, last.copy()  # not a speed to keep: hold
-        gain = fade.factor if burst > fade.after else 1.0
+        gain = fade.factor if burst > after else 1.0
         q = last + gain * step
         return q, Status.FORECAST, q
 
@@ -395,6 +447,18 @@ class RecoveryStream:
             return np.array(piggy, dtype=np.float64), Status.FORECAST
         if self._is_hold or self._count < self._lags:
             return self._executed[0].copy(), Status.HOLD
+        if self._plans:
+            ahead = self._count - self._plan_origin
+            if self._plan is None or ahead >= len(self._plan):
+                self._make_plan()   # a burst that began before R commands, or outlasted it
+                ahead = 0
+            if self._plan_spread is not None:
+                self._slot_spread = self._plan_spread[ahead]
+            return self._plan[ahead].copy(), Status.FORECAST
+        if self._chain_spread is not None:
+            depth = self.counters.current_burst
+            if depth < len(self._chain_spread):
+                self._slot_spread = self._chain_spread[depth]
         return self._forecast(self._window()), Status.FORECAST
 
     def _forecast(self, window: np.ndarray) -> np.ndarray:
@@ -432,6 +496,7 @@ class RecoveryStream:
         self._history[positions] = commands[tail]
         self._history[positions + self._span] = commands[tail]
         self._own[positions] = False
+        self._plan, self.forecast_spread = None, None
         recent = np.concatenate([commands[::-1][:3], self._executed])[:3]
         self._executed[:] = recent
         self._verbatim += n
