@@ -6,7 +6,7 @@ Train on the first 80 % of the 55 episodes (in order), test on the rest. For eac
 forecasts the whole burst chained (``predict(history, length)``, forecasts fed back), and the
 RMSE over the burst's commands and joints is reported in radians (load_recording converts the
 recorded degrees; the 6 arm joints, gripper left out), mean
-over bursts. Every MotionMatch setting run is printed (k = 8 is the default; the others are
+over bursts. Every MotionMatch setting run is printed (k = 16 is the default; the others are
 shown, not picked).
 
 Run: ``python benchmarks/motion_match_piper.py``.

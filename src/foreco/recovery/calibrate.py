@@ -17,7 +17,13 @@ summed over joints) of
   damped to velocity radius ``r``; :mod:`foreco.recovery.stability`), fed back k times;
 * every **candidate**: the chain for the first ``a`` misses, then coasting on the executed
   velocity decayed by ``f`` per slot (``Fade(coast=True)``), holding once the velocity is
-  below 1 % of where it started (``hold_after``), STOPPED at the horizon.
+  below 1 % of where it started (``hold_after``), STOPPED at the horizon. For a forecaster
+  that plans its bursts (MotionMatch) the "chain" is its plan from the real window, and the
+  candidates also try ``fade.spread_limit`` (the plan's own spread, largest over joints, at
+  the 50th, 75th and 90th percentile of the validation plans' spreads, or none): a window
+  whose plan becomes uncertain coasts from the first miss where the spread passes the limit,
+  if that is before ``a``. (A VAR's spread depends on the depth alone, so for it a spread
+  limit is only an earlier ``a``, which the search already tries.)
 
 The curves are the means over windows. ``a = 0, f = 0`` is Hold itself, so a candidate that
 is nowhere worse than Hold always exists. Among the candidates whose curve is at or below
@@ -30,6 +36,11 @@ data, :meth:`JointLimits.for_data`), so the way back to the real commands after 
 them, and fade's guard with its window check at ``guard_margin`` times the data's peak
 acceleration: a window that splices forecasts and real commands (bursts close together) is not
 extrapolated; the arm coasts instead.
+
+:func:`calibrate_among` calibrates several forecasters on the same validation windows
+(e.g. VAR and MotionMatch) and keeps the one whose chosen curve has the lowest mean ratio to
+Hold: per number of misses each one's own chain or plan, fade, hold and STOPPED, the one
+model that does best over all depths.
 
 What the measurement does not see: bursts that land close together (the history is then part
 forecast), and the cost of the limited return after a burst in command space. The guard and
@@ -52,14 +63,16 @@ from foreco.recovery.policy import Calibration, Fade, RecoveryPolicy, Stabilise
 from foreco.recovery.stability import stabilised_form, velocity_radius
 from foreco.trajectory import commands_sha256
 
-__all__ = ["calibrate", "data_hash", "error_curves"]
+__all__ = ["calibrate", "calibrate_among", "data_hash", "error_curves"]
 
 #: velocity radii the search tries for the stabilised chain (1.0: anchoring only)
 RADII = (1.0, 0.99, 0.98, 0.95, 0.9)
 #: coasting decay factors per slot (0: hold as soon as the chain stops)
 FACTORS = (0.0, 0.5, 0.7, 0.8, 0.85, 0.9, 0.95)
 #: how long the chain may run before coasting, in misses
-AFTERS = (0, 1, 2, 3, 4, 5, 7, 10, 15, 20, 25, 30, 40)
+AFTERS = (0, 1, 2, 3, 4, 5, 7, 10, 15, 20, 25, 30, 40, 60, 80, 100, 150)
+#: percentiles of the validation plans' spreads that the search tries as ``fade.spread_limit``
+SPREAD_PERCENTILES = (50.0, 75.0, 90.0)
 
 
 def data_hash(segments: Any) -> str:
@@ -89,8 +102,11 @@ def _windows(segments: list, lags: int, horizon: int, max_windows: int
 
 def _chain(forecaster: Forecaster, form: tuple | None, past: np.ndarray, horizon: int
            ) -> np.ndarray:
-    """The fed-back forecasts (N, horizon, d) from each window (no real command arrives)."""
+    """The fed-back forecasts (N, horizon, d) from each window (no real command arrives);
+    a planning forecaster's plans (see :func:`_plans`)."""
     lags = forecaster.history_length
+    if forecaster.plans:
+        return _plans(forecaster, past, horizon)[0]
     window = past[:, -lags:].copy()
     out = np.empty((len(past), horizon, past.shape[2]))
     for k in range(horizon):
@@ -106,6 +122,49 @@ def _chain(forecaster: Forecaster, form: tuple | None, past: np.ndarray, horizon
     return out
 
 
+def _plans(forecaster: Forecaster, past: np.ndarray, horizon: int
+           ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Plans (N, horizon, d) of a planning forecaster from each window, and their spreads
+    (N, horizon, d), None if it reports none; remembered for the last call (the search asks
+    for the same windows once per radius)."""
+    key = (id(forecaster), past.shape, horizon, hash(past.tobytes()))
+    if _PLAN_MEMO.get("key") != key:
+        lags = forecaster.history_length
+        made = [forecaster._plan(np.ascontiguousarray(w[-lags:]), horizon) for w in past]
+        plans = np.stack([m[0] for m in made])
+        spreads = None if made[0][1] is None else np.stack([m[1] for m in made])
+        _PLAN_MEMO.clear()
+        _PLAN_MEMO.update(key=key, value=(plans, spreads))
+    return _PLAN_MEMO["value"]
+
+
+_PLAN_MEMO: dict = {}
+
+
+def _spread_limits(forecaster: Forecaster, past: np.ndarray, horizon: int
+                   ) -> tuple[tuple[float | None, ...], np.ndarray | None]:
+    """The ``fade.spread_limit`` values the search tries, and the plans' largest spread over
+    joints (N, horizon); (None,) and None for a forecaster without a plan spread."""
+    if not forecaster.plans:
+        return (None,), None
+    spreads = _plans(forecaster, past, horizon)[1]
+    if spreads is None:
+        return (None,), None
+    widest = np.max(spreads, axis=2)
+    limits = sorted({float(np.percentile(widest, p)) for p in SPREAD_PERCENTILES} - {0.0})
+    return (None, *limits), widest
+
+
+def _spread_afters(widest: np.ndarray | None, limit: float | None, after: int) -> np.ndarray | int:
+    """Per window, misses before fade starts: ``after``, or the first miss whose spread is
+    above ``limit`` if earlier (the stream's rule, decided at the burst's start)."""
+    if limit is None or widest is None:
+        return after
+    wide = widest > limit
+    first = np.where(wide.any(axis=1), np.argmax(wide, axis=1), widest.shape[1])
+    return np.minimum(after, first)
+
+
 def _squared(x: np.ndarray, future: np.ndarray) -> np.ndarray:
     """Mean over windows of the squared joint error per k: (horizon,)."""
     return np.mean(np.sum((x - future) ** 2, axis=2), axis=0)
@@ -118,20 +177,21 @@ def _hold_after(after: int, factor: float, stop_after: int) -> int:
     return min(stop_after, after + math.ceil(math.log(0.01) / math.log(factor)))
 
 
-def _candidate(chain: np.ndarray, past: np.ndarray, after: int, factor: float,
+def _candidate(chain: np.ndarray, past: np.ndarray, after: np.ndarray | int, factor: float,
                hold_after: int) -> np.ndarray:
-    """Executed positions (N, horizon, d) of chain-for-``after``-then-coast-then-hold."""
+    """Executed positions (N, horizon, d) of chain-for-``after``-then-coast-then-hold
+    (``after`` one number, or one per window)."""
     n, horizon, d = chain.shape
+    after = np.broadcast_to(np.asarray(after), (n,))[:, None]
     x = np.empty_like(chain)
     prev2, prev1 = past[:, -2], past[:, -1]
     for k in range(horizon):
         burst = k + 1
         if burst > hold_after:
             x[:, k] = prev1
-        elif burst <= after:
-            x[:, k] = chain[:, k]
         else:
-            x[:, k] = prev1 + factor * (prev1 - prev2)
+            coast = prev1 + factor * (prev1 - prev2)
+            x[:, k] = np.where(burst <= after, chain[:, k], coast)
         prev2, prev1 = prev1, x[:, k]
     return x
 
@@ -214,38 +274,63 @@ def calibrate(forecaster: Forecaster, validation: Any, period_s: float | None = 
     past, future = _windows(segments, forecaster.history_length, horizon, max_windows)
     hold = _squared(np.repeat(past[:, -1:], horizon, axis=1), future)
     scale = np.where(hold > 0, hold, np.inf)       # a depth where Hold is exact counts 0
-    best = (math.inf, 1.0, 0, 0.0, hold, hold)      # score, radius, after, factor, chain, chosen
+    # score, radius, after, factor, spread limit, chain curve, chosen curve
+    best = (math.inf, 1.0, 0, 0.0, None, hold, hold)
     radii = RADII if _stable_form(forecaster, 1.0) is not None else (1.0,)
+    spread_limits, widest = _spread_limits(forecaster, past, horizon)
     for radius in radii:
         chain = _chain(forecaster, _stable_form(forecaster, radius), past, horizon)
         chain_curve = _squared(chain, future)
         for after in (a for a in AFTERS if a <= horizon):
             for factor in FACTORS:
-                curve = _squared(_candidate(chain, past, after, factor,
-                                            _hold_after(after, factor, horizon)), future)
-                if np.any(curve > hold * (1.0 + 1e-12)):
-                    continue                        # worse than Hold at some depth
-                score = float(np.mean(np.where(np.isfinite(scale), curve / scale, 0.0)))
-                if score < best[0] - 1e-12:
-                    best = (score, radius, after, factor, chain_curve, curve)
-    score, radius, after, factor, chain_curve, chosen = best
+                for limit in spread_limits:
+                    starts = _spread_afters(widest, limit, after)
+                    curve = _squared(_candidate(chain, past, starts, factor,
+                                                _hold_after(after, factor, horizon)), future)
+                    if np.any(curve > hold * (1.0 + 1e-12)):
+                        continue                    # worse than Hold at some depth
+                    score = float(np.mean(np.where(np.isfinite(scale), curve / scale, 0.0)))
+                    if score < best[0] - 1e-12:
+                        best = (score, radius, after, factor, limit, chain_curve, curve)
+    score, radius, after, factor, spread_limit, chain_curve, chosen = best
     if limits is None:
         limits = JointLimits.for_data(robot, segments, limit_margin)
     accel = _peak_acceleration(segments)
     fade = Fade(after=after, factor=factor, hold_after=_hold_after(after, factor, horizon),
                 stop_after=horizon, guard_acceleration=max(guard_margin * accel, 1e-6),
-                guard_velocity=float(max(limits.velocity)), coast=True, guard_window=True)
+                guard_velocity=float(max(limits.velocity)), coast=True, guard_window=True,
+                spread_limit=spread_limit)
     form = _stable_form(forecaster, radius)
     vradius = None if form is None else velocity_radius(form[0], forecaster.history_length)
     calibration = Calibration(
         period_s=period, data_hash=data_hash(segments), windows=len(past),
         chain=tuple(chain_curve.tolist()), hold=tuple(hold.tolist()),
         chosen=tuple(chosen.tolist()), max_radius=radius, velocity_radius=vradius,
-        note=(f"{len(past)} windows from {len(segments)} segment(s); chain for {after} "
-              f"miss(es), then coast x{factor}, hold after {fade.hold_after}, stop after "
+        score=score,
+        note=(f"{len(past)} windows from {len(segments)} segment(s); "
+              f"{'plan' if forecaster.plans else 'chain'} for {after} miss(es)"
+              + ("" if spread_limit is None else
+                 f" (fewer where its spread passes {spread_limit:.3g})")
+              + f", then coast x{factor}, hold after {fade.hold_after}, stop after "
               f"{horizon}; mean error ratio to Hold {score:.3f}"))
     return RecoveryPolicy(fade=fade, limits=limits, stabilise=Stabilise(radius),
                           calibration=calibration)
+
+
+def calibrate_among(forecasters: Any, validation: Any, period_s: float | None = None,
+                    **options: Any) -> tuple[str, RecoveryPolicy]:
+    """Calibrate each of ``forecasters`` (a mapping of name to fitted model) on the same
+    ``validation`` data (:func:`calibrate`'s ``options``) and return the name and policy of
+    the one with the lowest mean error ratio to Hold (the first on a tie)."""
+    if not hasattr(forecasters, "items") or not forecasters:
+        raise ConfigError(f"'forecasters' must be a non-empty mapping of name to fitted "
+                          f"forecaster, got {forecasters!r}")
+    best: tuple[str, RecoveryPolicy] | None = None
+    for name, forecaster in forecasters.items():
+        policy = calibrate(forecaster, validation, period_s, **options)
+        if best is None or policy.calibration.score < best[1].calibration.score - 1e-12:
+            best = (name, policy)
+    return best
 
 
 def _peak_acceleration(segments: list) -> float:

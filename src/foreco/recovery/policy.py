@@ -124,8 +124,10 @@ class Fade:
                 float(self.guard_acceleration) > 0 and math.isfinite(float(self.guard_acceleration))):
             raise ConfigError(f"'fade.guard_acceleration' must be a finite number > 0, got "
                               f"{self.guard_acceleration!r}")
-        if self.spread_limit is not None and (isinstance(self.spread_limit, bool) or not (
-                math.isfinite(float(self.spread_limit)) and float(self.spread_limit) > 0)):
+        if self.spread_limit is not None and (
+                isinstance(self.spread_limit, bool)
+                or not isinstance(self.spread_limit, (int, float, np.integer, np.floating))
+                or not (math.isfinite(float(self.spread_limit)) and float(self.spread_limit) > 0)):
             raise ConfigError(f"'fade.spread_limit' must be a finite number > 0 (rad) or "
                               f"absent, got {self.spread_limit!r}")
         if not self.after <= self.hold_after <= self.stop_after:
@@ -212,6 +214,8 @@ class Calibration:
     max_radius: float | None = None
     velocity_radius: float | None = None
     note: str = ""
+    #: the chosen curve's mean ratio to Hold's over k = 1 .. len (1.0: Hold itself)
+    score: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON)."""

@@ -57,6 +57,9 @@ _BATCH = 256  # datagrams drained between two clock checks
 _STATUS_NAMES = ("ON_TIME", "FORECAST", "HOLD", "STOPPED", "REJOIN")  # by Status value
 _CORE_COUNTERS = ("late", "duplicate", "out_of_window", "malformed", "limited", "resynced",
                   "piggybacked")
+_FORECAST = _STATUS_NAMES.index("FORECAST")
+#: forecast slots whose spread the summary keeps (the newest; an agent may tick for days)
+SPREAD_SLOTS_KEPT = 10_000
 
 
 class Agent:
@@ -140,6 +143,11 @@ class Agent:
         self.text_send_errors = 0
         self.inbox_errors = 0
         self._next_telemetry_ns = 0
+        # forecast spread (commands' unit, rad): per forecast slot with one, (slot, per joint)
+        self.spread_slots: collections.deque = collections.deque(maxlen=SPREAD_SLOTS_KEPT)
+        self.spread_slots_total = 0
+        self.spread_max_rad: float | None = None  # the largest over the run
+        self._line_spread: tuple[int, float] | None = None  # latest since the last line
 
     def _open_boxes(self, cfg) -> None:
         transport, period = self.transport, cfg.period_s
@@ -287,6 +295,7 @@ class Agent:
         received = slot in self._accepted
         self._accepted.discard(slot)
         q, status = self._core.tick(slot)
+        spread = self._core.forecast_spread if status == _FORECAST else None
         self._next = slot + 1
         lateness = now_ns - due_ns
         self.lateness_ns.append(lateness)
@@ -314,8 +323,19 @@ class Agent:
             self._send_text(self._status, name)
         if self.sink is not None:
             self.sink(self.ticks, q, status)
-        self.log.write(self.ticks, self._seq0 + slot, name, received, lateness, q)
+        if spread is not None:
+            self._note_spread(spread)
+        self.log.write(self.ticks, self._seq0 + slot, name, received, lateness, q, spread)
         self.ticks += 1
+
+    def _note_spread(self, spread: np.ndarray) -> None:
+        """Keep the forecast spread of the slot now ticking (``self.ticks``)."""
+        largest = float(np.max(spread))
+        self.spread_slots.append((self.ticks, spread.tolist()))
+        self.spread_slots_total += 1
+        self._line_spread = (self.ticks, largest)
+        if self.spread_max_rad is None or largest > self.spread_max_rad:
+            self.spread_max_rad = largest
 
     # ------------------------------------------------------------------ telemetry
     def _send_text(self, box, text: str) -> None:
@@ -332,7 +352,21 @@ class Agent:
                 "received": self.received, "accepted": self.decoder.accepted,
                 "rejected": self.decoder.rejected, "robot_sent": self.robot_sent,
                 "agent_deadline_misses": self.agent_deadline_misses, **counts}
+        # the latest forecast slot with a spread since the previous line: its largest joint
+        latest, self._line_spread = self._line_spread, None
+        line["spread_max_rad"] = None if latest is None else latest[1]
+        line["spread_slot"] = None if latest is None else latest[0]
         self._send_text(self._telemetry, json.dumps(line))
+
+    def spread_record(self) -> dict:
+        """The summary's ``forecast_spread``: the newest :data:`SPREAD_SLOTS_KEPT` forecast
+        slots with a spread, as columns (``slot``: agent slot numbers; ``spread_rad``: per
+        joint; ``spread_max_rad``: the largest joint), ``total`` of them over the run."""
+        slots = [slot for slot, _ in self.spread_slots]
+        per_joint = [values for _, values in self.spread_slots]
+        return {"slot": slots, "spread_rad": per_joint,
+                "spread_max_rad": [max(values) for values in per_joint],
+                "total": self.spread_slots_total, "kept": len(slots)}
 
     def summary(self) -> dict:
         """Telemetry: counts (every tick has exactly one status), rejections, jitter."""
@@ -380,4 +414,6 @@ class Agent:
             "sessions": self.sessions,
             "events": self.events,
             "log_rows": self.log.rows,
+            "spread_max_rad": self.spread_max_rad,
+            "forecast_spread": self.spread_record(),
         }

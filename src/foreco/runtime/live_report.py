@@ -7,7 +7,10 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["added_latency_ns", "ideal_states", "live_figure", "miss_spans", "run_metrics",
-           "write_live_report"]
+           "spread_per_slot", "write_live_report"]
+
+#: the label of the band of the forecast spread in the live figure
+SPREAD_LABEL = "forecast spread (1 sd)"
 
 
 def ideal_states(commands: np.ndarray, servo) -> np.ndarray:
@@ -133,6 +136,70 @@ def _table(runs: list[dict]) -> list[str]:
     return rows
 
 
+def spread_per_slot(agent_summary, n_slots: int, d: int) -> np.ndarray | None:
+    """The forecast spread of a run per slot and joint (rad; NaN on slots without one), from
+    the agent summary's ``forecast_spread`` record (:meth:`foreco.runtime.agent.Agent.summary`):
+    its per-joint ``spread_rad`` where given, else its ``spread_max_rad`` for every joint.
+    None when the summary records no spread (an older summary, or no forecast had one)."""
+    record = (agent_summary or {}).get("forecast_spread") if isinstance(agent_summary, dict) \
+        else None
+    if not isinstance(record, dict) or not record.get("slot"):
+        return None
+    out = np.full((n_slots, d), np.nan)
+    per_joint = record.get("spread_rad") or [None] * len(record["slot"])
+    largest = record.get("spread_max_rad") or [None] * len(record["slot"])
+    for slot, values, top in zip(record["slot"], per_joint, largest):
+        if not 0 <= slot < n_slots:
+            continue
+        if values is not None and len(values) == d:
+            out[slot] = values
+        elif top is not None:
+            out[slot] = top
+    return None if np.all(np.isnan(out)) else out
+
+
+def _ee_spread_mm(fk, q: np.ndarray, sd: np.ndarray, h: float = 1e-5) -> np.ndarray:
+    """The joint spread ``sd`` (n, d) carried to the end effector at the poses ``q`` (n, d):
+    per axis the first-order standard deviation ``sqrt(sum_j (J_aj sd_j)^2)`` (joints taken as
+    independent; J by central differences), in mm (n, 3)."""
+    n, d = q.shape
+    steps = np.eye(d) * h
+    plus = fk((q[:, None, :] + steps[None]).reshape(n * d, d)).reshape(n, d, -1)
+    minus = fk((q[:, None, :] - steps[None]).reshape(n * d, d)).reshape(n, d, -1)
+    jac = (plus - minus) / (2 * h)  # (n, joint, axis)
+    return np.sqrt(np.sum((jac * sd[:, :, None]) ** 2, axis=1))[:, :3] * 1e3
+
+
+def _spread_band(axes_row, fk, executed: np.ndarray, spread: np.ndarray, period_s: float,
+                 color) -> None:
+    """A band of +- the forecast spread (1 sd, at the end effector) around the executed
+    command on the forecast slots that have one, one PolyCollection per axes: a run of slots
+    ``a..b-1`` covers ``[a, b]`` periods, as the missed-slot shading does."""
+    n = min(len(executed), len(spread))
+    has = ~np.isnan(spread[:n]).any(axis=1)
+    if not has.any():
+        return
+    slots = np.flatnonzero(has)
+    centre = fk(executed[slots]) * 1e3
+    width = _ee_spread_mm(fk, executed[slots], spread[slots])
+    by_slot = {int(k): i for i, k in enumerate(slots)}
+    xs, rows, mask = [], [], []
+    for a, b in miss_spans(["ON_TIME" if not h else "FORECAST" for h in has]):
+        # points at a..b periods; the last one keeps slot b-1's command (held for its period)
+        for k in range(a, b + 1):
+            xs.append(k * period_s)
+            rows.append(by_slot[min(k, b - 1)])
+            mask.append(True)
+        xs.append(b * period_s)  # a separator, outside every band
+        rows.append(by_slot[b - 1])
+        mask.append(False)
+    rows, x = np.array(rows), np.array(xs)
+    for col, ax in enumerate(axes_row):
+        ax.fill_between(x, centre[rows, col] - width[rows, col],
+                        centre[rows, col] + width[rows, col], where=mask, interpolate=False,
+                        color=color, alpha=0.25, lw=0, label=SPREAD_LABEL)
+
+
 _VARIANT_STYLE = {"hold": dict(color="tab:red", ls="--"), "foreco": dict(color="tab:blue", ls="-")}
 _SPARE = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:cyan", "tab:olive")
 
@@ -141,7 +208,12 @@ def live_figure(config, commands, servo, runs, folder: Path, robot):
     """The live figure (a matplotlib Figure): per scenario (row) the end-effector x, y, z
     (columns) of each variant's robot and of the ideal trajectory; the slots missed in the
     scenario's runs (:func:`miss_spans`, merged over its variants) shaded light grey. The
-    joint states come from ``folder/joint_states-<scenario>-<variant>.npz``."""
+    joint states come from ``folder/joint_states-<scenario>-<variant>.npz``. Where a run's agent
+    summary records a forecast spread (:func:`spread_per_slot`), a band of +- one spread
+    (labelled :data:`SPREAD_LABEL`, alpha 0.25, the variant's colour) surrounds the end effector
+    of the executed command (the file's ``executed``, else its ``q``) on those forecast slots:
+    the joints' spread carried through the kinematics' Jacobian (first order, joints
+    independent). Without a recorded spread nothing is drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -168,7 +240,13 @@ def live_figure(config, commands, servo, runs, folder: Path, robot):
                 handles.setdefault("missed commands", patch)
             ax.plot(t, ideal_xyz[:, col], color="k", lw=0.8, alpha=0.6, label="ideal")
         for r in (r for r in runs if r["scenario"] == name):
-            xyz = fk(np.load(folder / f"joint_states-{name}-{r['variant']}.npz")["q"]) * 1e3
+            states = np.load(folder / f"joint_states-{name}-{r['variant']}.npz")
+            xyz = fk(states["q"]) * 1e3
+            executed = states["executed"] if "executed" in states.files else states["q"]
+            spread = spread_per_slot(r.get("agent"), len(commands), executed.shape[1])
+            if spread is not None:
+                _spread_band(axes[row], fk, executed[:len(commands)], spread, config.period_s,
+                             styles[r["variant"]]["color"])
             for col in range(3):
                 axes[row, col].plot(t[:len(xyz)], xyz[:len(t), col], lw=1.0,
                                     label=f"{r['variant']} ({r['rmse_robot_mm']:.1f} mm)",

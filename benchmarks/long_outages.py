@@ -1,0 +1,254 @@
+"""Long outages on the real Piper recording: Hold, VAR and MotionMatch under their calibrated
+policies, over controlled bursts of 25, 50 and 100 missed commands (1.7 to 6.7 s at 15 fps).
+
+Protocol (seed ``--seed``, default 0)
+-------------------------------------
+* The recording's segments (``load_recording``: 55 episodes, degrees converted to rad, the 6 arm
+  joints) in their order: the first 60 % train the models, the next 20 % calibrate the
+  policies (:func:`foreco.recovery.calibrate.calibrate`, ``horizon_s`` = ``--horizon-s``,
+  default 7 s: after that long without a command the arm is STOPPED; the joint limits are the
+  Piper's URDF widened to the validation data), the last 20 % are the test.
+* Candidates calibrated: VAR(5), and MotionMatch(lags=5) with k in (8, 16, 32, 64);
+  :func:`~foreco.recovery.calibrate.calibrate_among` keeps the one with the lowest mean error
+  ratio to Hold on the validation data (the test data are not looked at). "VAR+auto" and
+  "MotionMatch+auto" are also reported on their own (MotionMatch with the k the validation
+  chose among its four). Then every model is fitted again, same parameters, on train +
+  validation, and runs the policy calibrated before: the operator's motion drifts over the
+  session (MotionMatch indexing episodes 0-32 forecasts episodes 44-54 no better than Hold at
+  50 misses, indexing 0-43 it is 1.4x better; docs/long_outages.md), so the test episodes are
+  matched against the most recent ones, as a deployed index would be.
+* ``--bursts`` bursts per length at random starts inside the test episodes (wholly inside one,
+  after at least 15 commands of it). Each burst is one simulation of its episode with exactly
+  those slots lost (:func:`foreco.recovery.simulate_detailed`, the policy on). Reported: RMSE
+  over the burst's slots and joints (rad) of the executed against the sent commands, mean over
+  bursts; the ratio Hold / policy (> 1: better than Hold); and limit violations, the slots
+  outside the burst's on-time commands whose executed command the policy's limits would have
+  changed (``LimitClamp.allows``), which must be 0.
+* Bounds (what limits any forecaster; not policies): **best past repetition**, an oracle that
+  knows which train + validation window's future (aligned to the pose, as MotionMatch aligns it) comes
+  closest to this burst; **path, not timing**, an oracle that knows the burst's own path
+  (every pose the operator passes, and where the burst ends) but not the timing along it: it
+  moves along that path at constant speed in joint space.
+
+Outputs (``--out``, default ``docs/figures``): ``long_outages_piper.json`` (every figure, the
+configuration, seed and foreco version) and ``long_outage_piper.png`` (one 100-command outage:
+the operator, Hold, VAR+auto, and MotionMatch's plan with its +-1 sd band and what its policy
+executed). The markdown tables go to stdout.
+
+Run: ``PYTHONPATH=src python benchmarks/long_outages.py`` (about 5 min on one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+PIPER = (Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+         / "piper-leader-follower" / "dataset")
+LENGTHS = (25, 50, 100)
+KS = (8, 16, 32, 64)
+
+
+def split(segments: list) -> tuple[list, list, list]:
+    n = len(segments)
+    a, b = int(round(0.6 * n)), int(round(0.8 * n))
+    return segments[:a], segments[a:b], segments[b:]
+
+
+def calibrated(train: list, validation: list, horizon_s: float, robot: str) -> dict:
+    from foreco.forecast import VAR, Hold, MotionMatch
+    from foreco.recovery.calibrate import calibrate, calibrate_among
+
+    var = VAR(lags=5).fit(train)
+    mms = {f"MotionMatch(k={k})": MotionMatch(lags=5, k=k).fit(train) for k in KS}
+    options = dict(robot=robot, horizon_s=horizon_s)
+    mm_name, mm_policy = calibrate_among(mms, validation, **options)
+    var_policy = calibrate(var, validation, **options)
+    pick = "VAR(5)" if var_policy.calibration.score <= mm_policy.calibration.score else mm_name
+    recent = train + validation
+    out = {"Hold": (Hold().fit(recent), None),
+           "VAR+auto": (VAR(lags=5).fit(recent), var_policy),
+           "MotionMatch+auto": (MotionMatch(**mms[mm_name].get_params()).fit(recent),
+                                mm_policy)}
+    out["auto (chosen)"] = out["VAR+auto" if pick == "VAR(5)" else "MotionMatch+auto"]
+    return {"models": out, "mm_name": mm_name, "pick": pick,
+            "scores": {"VAR(5)": var_policy.calibration.score,
+                       mm_name: mm_policy.calibration.score}}
+
+
+def bursts(test: list, length: int, count: int, rng: np.random.Generator) -> list:
+    fits = [k for k, e in enumerate(test) if len(e) >= 15 + length]
+    out = []
+    for _ in range(count):
+        k = fits[int(rng.integers(len(fits)))]
+        out.append((k, int(rng.integers(15, len(test[k]) - length + 1))))
+    return out
+
+
+def run_burst(model, policy, segment, start: int, length: int) -> tuple[np.ndarray, int]:
+    from foreco.recovery import simulate_detailed
+    from foreco.recovery.policy import LimitClamp
+
+    q = segment.q
+    delays = np.zeros(len(q))
+    delays[start:start + length] = np.inf
+    result = simulate_detailed(q, delays, model, 0.0, policy=policy, period_s=segment.period_s,
+                               engine="auto")
+    violations = 0
+    if policy is not None and policy.limits is not None:
+        clamp = LimitClamp(policy.limits, segment.period_s)
+        x = np.vstack([q[:1], q[:1], result.executed])
+        inside = clamp.allows(x[2:], x[1:-1], x[:-2])
+        injected = np.ones(len(q), dtype=bool)
+        injected[:start] = False                      # the operator's own motion before it
+        violations = int(np.count_nonzero(~inside & injected & (result.status != 0)))
+    return result.executed[start:start + length], violations
+
+
+def oracle_repetition(train_q: list, history: np.ndarray, truth: np.ndarray) -> float:
+    best, length = np.inf, len(truth)
+    for q in train_q:
+        if len(q) <= length:
+            continue
+        windows = np.lib.stride_tricks.sliding_window_view(q, (length + 1, q.shape[1]))[:, 0]
+        aligned = windows[:, 1:] - windows[:, :1] + history[-1]
+        errors = np.sqrt(np.mean((aligned - truth) ** 2, axis=(1, 2)))
+        best = min(best, float(errors.min()))
+    return best
+
+
+def oracle_path(history: np.ndarray, truth: np.ndarray) -> float:
+    path = np.vstack([history[-1:], truth])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    if arc[-1] <= 0:
+        return float(np.sqrt(np.mean((path[1:] - truth) ** 2)))
+    target = arc[-1] * np.arange(1, len(truth) + 1) / len(truth)
+    moved = np.stack([np.interp(target, arc, path[:, j]) for j in range(path.shape[1])], axis=1)
+    return float(np.sqrt(np.mean((moved - truth) ** 2)))
+
+
+def figure(setup: dict, test: list, burst: tuple[int, int], length: int, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k, start = burst
+    seg = test[k]
+    q, period = seg.q, seg.period_s
+    t = np.arange(len(q)) * period
+    models = setup["models"]
+    mm, mm_policy = models["MotionMatch+auto"]
+    plan, spread = mm.plan_with_spread(q[:start], length)
+    runs = {name: run_burst(*models[name], seg, start, length)[0]
+            for name in ("Hold", "VAR+auto", "MotionMatch+auto")}
+    moving = np.argsort(np.ptp(q[start:start + length], axis=0))[::-1][:3]
+    lo, hi = max(0, start - 30), min(len(q), start + length + 30)
+    fig, axes = plt.subplots(len(moving), 1, figsize=(9, 7.5), sharex=True)
+    burst_t = t[start:start + length]
+    for ax, j in zip(axes, moving):
+        ax.axvspan(burst_t[0], burst_t[-1], color="0.92", lw=0)
+        ax.plot(t[lo:hi], q[lo:hi, j], color="k", lw=2, label="operator (sent)")
+        ax.plot(burst_t, runs["Hold"][:, j], color="tab:red", lw=1.5, label="Hold (stock)")
+        ax.plot(burst_t, runs["VAR+auto"][:, j], color="tab:orange", lw=1.5,
+                label="VAR+auto (fade)")
+        ax.fill_between(burst_t, plan[:, j] - spread[:, j], plan[:, j] + spread[:, j],
+                        color="tab:blue", alpha=0.2, lw=0, label="MotionMatch plan +- 1 sd")
+        ax.plot(burst_t, plan[:, j], color="tab:blue", lw=1, ls="--", label="MotionMatch plan")
+        ax.plot(burst_t, runs["MotionMatch+auto"][:, j], color="tab:blue", lw=1.5,
+                label="MotionMatch+auto (executed)")
+        ax.set_ylabel(f"{seg.joint_names[j]} [rad]")
+    axes[0].legend(fontsize=7, ncol=3, loc="best")
+    axes[-1].set_xlabel(f"time in test episode {k} [s] (grey: {length} commands lost, "
+                        f"{length * period:.1f} s)")
+    fig.suptitle(f"Piper recording: one long outage ({length} commands); "
+                 f"{setup['mm_name']}, horizon {mm_policy.fade.stop_after} slots")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    import foreco
+    from foreco.data import load_recording
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bursts", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--horizon-s", type=float, default=7.0)
+    parser.add_argument("--out", type=Path, default=Path("docs/figures"))
+    args = parser.parse_args()
+    started = time.time()
+    from foreco.robot.robot import load_robot
+
+    segments = load_robot("piper").map_recording(load_recording(PIPER))
+    train, validation, test = split(segments)
+    setup = calibrated(train, validation, args.horizon_s, "piper")
+    models = setup["models"]
+    print(f"{len(segments)} segments: {len(train)} train, {len(validation)} validation, "
+          f"{len(test)} test; period {segments[0].period_s * 1e3:.1f} ms; seed {args.seed}; "
+          f"foreco {foreco.__version__}")
+    print(f"validation scores (mean error ratio to Hold, lower is better): {setup['scores']}; "
+          f"chosen: {setup['pick']}")
+    for name in ("VAR+auto", "MotionMatch+auto"):
+        print(f"  {name}: {models[name][1].calibration.note}")
+    rng = np.random.default_rng(args.seed)
+    train_q = [s.q for s in train + validation]
+    rows, examples = {}, {}
+    for length in LENGTHS:
+        chosen = bursts(test, length, args.bursts, rng)
+        errors = {name: [] for name in models}
+        violations = {name: 0 for name in models}
+        bounds = {"best past repetition": [], "path, not timing": []}
+        for k, start in chosen:
+            seg = test[k]
+            truth = seg.q[start:start + length]
+            for name, (model, policy) in models.items():
+                executed, bad = run_burst(model, policy, seg, start, length)
+                errors[name].append(float(np.sqrt(np.mean((executed - truth) ** 2))))
+                violations[name] += bad
+            bounds["best past repetition"].append(oracle_repetition(train_q, seg.q[:start], truth))
+            bounds["path, not timing"].append(oracle_path(seg.q[:start], truth))
+        examples[length] = chosen[int(np.argmax(errors["Hold"]))]
+        hold = float(np.mean(errors["Hold"]))
+        rows[length] = {name: {"rmse_rad": float(np.mean(e)), "hold_ratio": hold / float(np.mean(e)),
+                               "limit_violations": violations[name]}
+                        for name, e in errors.items()}
+        rows[length].update({name: {"rmse_rad": float(np.mean(e)),
+                                    "hold_ratio": hold / float(np.mean(e))}
+                             for name, e in bounds.items()})
+        print(f"  {length} commands: done ({time.time() - started:.0f} s)", flush=True)
+    names = list(rows[LENGTHS[0]])
+    print("\nRMSE over the burst [rad], mean over bursts (Hold / it in brackets; violations)\n")
+    print("| burst | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for length, row in rows.items():
+        cells = []
+        for name in names:
+            cell = f"{row[name]['rmse_rad']:.3f} ({row[name]['hold_ratio']:.2f}x"
+            if "limit_violations" in row[name] and name != "Hold":
+                cell += f"; {row[name]['limit_violations']}"
+            cells.append(cell + ")")
+        print(f"| {length} ({length * segments[0].period_s:.1f} s) | " + " | ".join(cells) + " |")
+    args.out.mkdir(parents=True, exist_ok=True)
+    figure(setup, test, examples[100], 100, args.out / "long_outage_piper.png")
+    from foreco.fileio import atomic_open
+
+    record = {"foreco": foreco.__version__, "seed": args.seed, "bursts": args.bursts,
+              "horizon_s": args.horizon_s, "split": [len(train), len(validation), len(test)],
+              "scores": setup["scores"], "chosen": setup["pick"],
+              "notes": {n: models[n][1].calibration.note for n in ("VAR+auto", "MotionMatch+auto")},
+              "figure_burst": {"test_segment": examples[100][0], "start": examples[100][1]},
+              "rows": {str(k): v for k, v in rows.items()}}
+    with atomic_open(args.out / "long_outages_piper.json") as f:
+        f.write(json.dumps(record, indent=1).encode())
+    print(f"\nwrote {args.out / 'long_outages_piper.json'} and the figure "
+          f"({time.time() - started:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

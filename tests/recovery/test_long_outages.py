@@ -1,0 +1,142 @@
+"""Long outages: plans, the forecast spread, fade.spread_limit and the calibration among models."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+
+import numpy as np
+import pytest
+
+from foreco.data import Trajectory
+from foreco.errors import ConfigError
+from foreco.forecast import VAR, Hold, MotionMatch
+from foreco.recovery import Fade, RecoveryCore, RecoveryPolicy, Status, simulate_detailed
+from foreco.recovery.calibrate import calibrate, calibrate_among
+
+from ..conftest import smooth_stream
+from ..forecast.test_motion_match import pick_and_place
+
+PERIOD = 0.02
+
+
+@pytest.fixture(scope="module")
+def var():
+    return VAR(lags=5).fit(smooth_stream(3000, seed=1))
+
+
+@pytest.mark.parametrize("bad", [0, -0.1, float("inf"), float("nan"), True, "x"])
+def test_spread_limit_must_be_a_positive_number(bad):
+    with pytest.raises(ConfigError, match="fade.spread_limit"):
+        Fade(spread_limit=bad)
+
+
+def test_plan_of_a_chaining_model_is_its_chain_with_the_chain_spread(var):
+    history = smooth_stream(200, seed=2)
+    plan, spread = var.plan_with_spread(history, 12)
+    np.testing.assert_array_equal(plan, var.predict(history, 12))
+    np.testing.assert_array_equal(spread, var.chain_spread(12))
+    assert Hold().fit(history).plan_with_spread(history, 3)[1] is None
+
+
+def test_a_var_spread_limit_is_an_earlier_fade_start(var):
+    """VAR's spread grows with the depth alone, so a spread limit starts fade at the depth
+    where it passes the limit: the same bits as that ``after``."""
+    q = smooth_stream(600, seed=3)
+    delays = np.zeros(len(q))
+    delays[200:260] = np.inf
+    spread = np.max(var.chain_spread(50), axis=1)
+    limit = float(spread[6]) * 0.999           # passed at the 7th miss: fade after 6
+    fade = Fade(after=20, factor=0.8, hold_after=40, stop_after=50, coast=True)
+    limited = simulate_detailed(q, delays, var, 0.0, period_s=PERIOD,
+                                policy=RecoveryPolicy(fade=dataclasses.replace(
+                                    fade, spread_limit=limit)))
+    earlier = simulate_detailed(q, delays, var, 0.0, period_s=PERIOD,
+                                policy=RecoveryPolicy(fade=dataclasses.replace(fade, after=6)))
+    plain = simulate_detailed(q, delays, var, 0.0, period_s=PERIOD,
+                              policy=RecoveryPolicy(fade=fade))
+    np.testing.assert_array_equal(limited.executed, earlier.executed)
+    assert not np.array_equal(limited.executed, plain.executed)
+
+
+def test_a_motion_match_spread_limit_fades_the_uncertain_bursts_only():
+    segments = pick_and_place(7, seed=6)
+    model = MotionMatch(k=8).fit(segments[:6])
+    q = segments[6]
+    _, spread = model.plan_with_spread(q[:100], 50)
+    widest = np.max(spread, axis=1)
+    limit = float(np.median(widest))
+    first_wide = int(np.argmax(widest > limit))
+    fade = Fade(after=50, factor=0.0, hold_after=50, stop_after=50, coast=True,
+                spread_limit=limit, guard_acceleration=1e6)    # the guard out of the way
+    delays = np.zeros(len(q))
+    delays[100:150] = np.inf
+    result = simulate_detailed(q, delays, model, 0.0, period_s=PERIOD,
+                               policy=RecoveryPolicy(fade=fade))
+    plan = model.plan(q[:100], 50)
+    # the plan up to the first wide miss, then (factor 0) the arm stops where it is
+    np.testing.assert_array_equal(result.executed[100:100 + first_wide], plan[:first_wide])
+    held = result.executed[100 + first_wide - 1]
+    np.testing.assert_array_equal(result.executed[100 + first_wide:150],
+                                  np.repeat(held[None], 50 - first_wide, axis=0))
+
+
+@pytest.mark.parametrize("engine", ["stream"] + (["numba"] if importlib.util.find_spec("numba")
+                                                 else []))
+def test_core_reports_the_var_chain_spread_on_forecast_slots(var, engine):
+    q = smooth_stream(300, seed=4)
+    core = RecoveryCore(var, PERIOD, initial=q[0], engine=engine,
+                        policy=RecoveryPolicy(fade=Fade(after=10, coast=True)))
+    table = var.chain_spread(50)
+    for i in range(len(q)):
+        if not 100 <= i < 130:
+            core.on_command(i, q[i], i * PERIOD)
+        _, status = core.tick(i)
+        spread = core.forecast_spread
+        if i < 100 or i >= 130:
+            assert status is Status.ON_TIME and spread is None
+        elif i < 110:                                   # the chain's slots
+            np.testing.assert_array_equal(spread, table[i - 100])
+        else:                                           # coasting: no forecast to report
+            assert spread is None
+
+
+@pytest.fixture(scope="module")
+def repeated():
+    segments = [Trajectory(s, PERIOD) for s in pick_and_place(12, seed=8)]
+    return segments[:8], segments[8:]
+
+
+def test_motion_match_calibration_is_nowhere_above_hold_and_plans_long(repeated):
+    train, validation = repeated
+    model = MotionMatch(k=8).fit(train)
+    policy = calibrate(model, validation, limits=None, robot=_free_robot(3), horizon_s=2.0)
+    c = policy.calibration
+    chosen, hold = np.asarray(c.chosen), np.asarray(c.hold)
+    assert len(chosen) == policy.fade.stop_after == 100
+    assert np.all(chosen <= hold * (1 + 1e-12))
+    assert "plan for" in c.note and c.score == pytest.approx(
+        np.mean(chosen / hold), rel=1e-9)
+    # the repeated motion is predictable far ahead: the plan runs for many misses
+    assert policy.fade.after >= 20 and c.score < 0.5, c.note
+
+
+def test_calibrate_among_keeps_the_lowest_score(repeated):
+    train, validation = repeated
+    models = {"hold": Hold().fit(train), "var": VAR(lags=5).fit(train),
+              "motionmatch": MotionMatch(k=8).fit(train)}
+    options = dict(limits=None, robot=_free_robot(3), horizon_s=1.0)
+    scores = {name: calibrate(m, validation, **options).calibration.score
+              for name, m in models.items()}
+    name, policy = calibrate_among(models, validation, **options)
+    # measured: hold (coasting only) 0.38, var 0.35, motionmatch 0.014
+    assert name == min(scores, key=scores.get) == "motionmatch"
+    assert policy.calibration.score == scores[name] < 0.5 * scores["var"]
+    with pytest.raises(ConfigError, match="forecasters"):
+        calibrate_among({}, validation)
+
+
+def _free_robot(d: int):
+    from foreco.recovery.policy import JointLimits
+
+    return JointLimits((-10.0,) * d, (10.0,) * d, (5.0,) * d, (50.0,) * d)
