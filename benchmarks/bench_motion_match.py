@@ -13,8 +13,9 @@ motion repeated in 50 segments (tests/forecast/test_motion_match.py's generator)
    of ``--commands`` commands (the test episodes, repeated) with ``--miss`` of them missed in
    bursts of ``--burst``; best of ``--repeats``; command-steps/s counts every command.
 
-Agreement (exit 1 on failure): the batch form's executed stream equals the one-step form
-(``_predict_next`` per missed slot, in order) bit for bit, for every query engine run.
+Agreement (exit 1 on failure): the batch form's executed stream equals the step-wise reference
+(each burst executes MotionMatch's plan made at its first miss) bit for bit, for every query
+engine run. Also timed: one plan of a burst (what the agent computes at a burst's first miss).
 
 Run: ``python benchmarks/bench_motion_match.py [--data synthetic]``.
 """
@@ -22,6 +23,7 @@ Run: ``python benchmarks/bench_motion_match.py [--data synthetic]``.
 from __future__ import annotations
 
 import argparse
+import time
 import importlib.util
 import platform
 import sys
@@ -69,7 +71,7 @@ def main() -> None:
     print(f"foreco {foreco.__version__}, numpy {np.__version__}, Python "
           f"{platform.python_version()}; data {args.data}: {len(train)} training segments "
           f"({sum(map(len, train))} commands, {len(mm.last_)} windows indexed, key "
-          f"{mm.scale_.size}-d), {len(test)} test segments; MotionMatch(lags=5, k=8), "
+          f"{mm.scale_.size}-d), {len(test)} test segments; MotionMatch(lags=5, k={mm.k}), "
           f"VAR(lags=5); seed 0\n")
     check = Checks("bench_motion_match")
     rng = np.random.default_rng(0)
@@ -132,10 +134,27 @@ def main() -> None:
                      f"best of {args.repeats}; {t / missed.sum() * 1e6:.1f} us per miss; "
                      f"VAR / MotionMatch {base_rate / (n / t):.1f}x"))
         batch = variant.simulate(q, delays, period, period).executed
+        # the step-wise reference: each burst executes the plan made at its first miss
         one = q.copy()
         for i in np.flatnonzero(missed):
-            one[i] = one[i - 1] if i < 5 else mm._predict_next(one[i - 5:i])
-        check(np.array_equal(batch, one), f"MotionMatch ({engine}): batch form == one-step form "
+            if i < 5:
+                one[i] = one[i - 1]
+            elif not missed[i - 1]:
+                origin, plan = i, mm.plan(one[:i], 256)
+                one[i] = plan[0]
+            else:
+                one[i] = plan[i - origin]
+        plan_times = []
+        for s in starts[:200]:
+            t0 = time.perf_counter_ns()
+            mm._plan(q[s - 5:s], args.burst)
+            plan_times.append(time.perf_counter_ns() - t0)
+        rows.append((f"plan of a {args.burst}-miss burst: MotionMatch ({engine} query)",
+                     f"{np.median(plan_times) / 1e3:.1f} us",
+                     f"{np.percentile(plan_times, 99) / 1e3:.1f} us",
+                     f"once per burst; {np.median(plan_times) / 1e3 / args.burst:.1f} us per "
+                     f"missed slot"))
+        check(np.array_equal(batch, one), f"MotionMatch ({engine}): batch form == plans per burst "
               f"bit for bit over {missed.sum()} misses (max |diff| {np.abs(batch - one).max():.1e})")
 
     print("| measure | value | p99 / time | note |")
