@@ -31,9 +31,16 @@ def _run(kind: str, model_file, key_file=None) -> dict:
     # (four loops in one interpreter on 2 cores stall now and then by up to ~0.2 s)
     config = AgentConfig(model_file=str(model_file), deadline_s=0.3,
                          key_file=None if key_file is None else str(key_file))
-    result = run_pipeline(commands(N), LINK, prepare_agent(config),
-                          key=None if key_file is None else KEY, transport=kind)
-    return result
+    for attempt in range(3):
+        try:
+            return run_pipeline(commands(N), LINK, prepare_agent(config),
+                                key=None if key_file is None else KEY, transport=kind)
+        except ConfigError as error:
+            # the free port picked for the Zenoh router can be taken by a test on the other
+            # xdist worker before the router binds it (seen in CI): pick another and retry
+            if "Address already in use" not in str(error) or attempt == 2:
+                raise
+    raise AssertionError("unreachable")
 
 
 @pytest.fixture(scope="module")
