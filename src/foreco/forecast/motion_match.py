@@ -404,37 +404,33 @@ def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  #
            greater, start, end, out, spreads):
     """Compiled k-nearest forecast of each window (numba source; see the module notes).
 
-    ``keys``/``moves`` are in the tree's leaf order. For each window: its key, the exact
-    k-nearest search, then the inverse-distance weights and the weighted move, summed in
+    ``keys``/``moves`` are in the tree's leaf order. For each window: the k nearest keys
+    (:func:`_nearest_rows`), then the inverse-distance weights and the weighted move, summed in
     neighbour order (nearest first). ``spreads`` of shape (N, d) also gets the weighted
     standard deviation; (0, d): not asked.
     """
-    d = windows.shape[2]
-    key = np.empty(keys.shape[1])
-    best = np.empty(k)
-    which = np.empty(k, dtype=np.int64)
+    n, d = windows.shape[0], windows.shape[2]
+    dist = np.empty((n, k))
+    which = np.empty((n, k), dtype=np.int64)
+    _nearest_rows(windows, inverse, lags, k, keys, dims, splits, lesser, greater, start, end,
+                  dist, which)
     weight = np.empty(k)
-    stack_node = np.empty(len(dims) + 1, dtype=np.int64)
-    stack_bound = np.empty(len(dims) + 1)
-    for row in range(windows.shape[0]):
-        _window_key(windows, row, inverse, lags, key)
-        _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,
-                stack_node, stack_bound)
+    for row in range(n):
         total = 0.0
         for m in range(k):
-            weight[m] = 1.0 / (np.sqrt(best[m]) + eps)
+            weight[m] = 1.0 / (dist[row, m] + eps)
             total += weight[m]
         for m in range(k):
             weight[m] = weight[m] / total
         for j in range(d):
             mean = 0.0
             for m in range(k):
-                mean += weight[m] * moves[which[m], j]
+                mean += weight[m] * moves[which[row, m], j]
             out[row, j] = windows[row, lags - 1, j] + mean
             if spreads.shape[0]:
                 var = 0.0
                 for m in range(k):
-                    dev = moves[which[m], j] - mean
+                    dev = moves[which[row, m], j] - mean
                     var += weight[m] * dev * dev
                 spreads[row, j] = np.sqrt(var)
 
@@ -448,8 +444,8 @@ def _compiled() -> Any:
     from foreco.jit import njit_cached, rebind
 
     key, search = njit_cached(_window_key), njit_cached(_search)
-    match = njit_cached(rebind(_match, _window_key=key, _search=search))
     nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search))
+    match = njit_cached(rebind(_match, _nearest_rows=nearest))
     return match, nearest
 
 
