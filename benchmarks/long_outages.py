@@ -41,6 +41,7 @@ Run: ``PYTHONPATH=src python benchmarks/long_outages.py`` (about 5 min on one co
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import time
 from pathlib import Path
@@ -51,6 +52,9 @@ PIPER = (Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
          / "piper-leader-follower" / "dataset")
 LENGTHS = (25, 50, 100)
 KS = (8, 16, 32, 64)
+#: MotionMatch's ``recent`` candidates with the growing index (None: every episode seen)
+RECENTS = (None, 8, 16)
+GROWING = "MotionMatch+auto (growing index)"
 
 
 def split(segments: list) -> tuple[list, list, list]:
@@ -59,25 +63,42 @@ def split(segments: list) -> tuple[list, list, list]:
     return segments[:a], segments[a:b], segments[b:]
 
 
-def calibrated(train: list, validation: list, horizon_s: float, robot: str) -> dict:
+def calibrated(train: list, validation: list, test: list, horizon_s: float, robot: str) -> dict:
+    """The models and their calibrated policies; MotionMatch twice: with the fit's index, and
+    with the index grown episode by episode (calibrated that way too, ``grow=True``). A model
+    is one fitted forecaster, or a list of them, one per test episode (the growing index:
+    episode i is forecast with test episodes 0 .. i - 1 added)."""
     from foreco.forecast import VAR, Hold, MotionMatch
     from foreco.recovery.calibrate import calibrate, calibrate_among
 
-    var = VAR(lags=5).fit(train)
-    mms = {f"MotionMatch(k={k})": MotionMatch(lags=5, k=k).fit(train) for k in KS}
     options = dict(robot=robot, horizon_s=horizon_s)
-    mm_name, mm_policy = calibrate_among(mms, validation, **options)
-    var_policy = calibrate(var, validation, **options)
-    pick = "VAR(5)" if var_policy.calibration.score <= mm_policy.calibration.score else mm_name
+    var_policy = calibrate(VAR(lags=5).fit(train), validation, **options)
+    fixed = {f"MotionMatch(k={k})": MotionMatch(lags=5, k=k).fit(train) for k in KS}
+    fixed_name, fixed_policy = calibrate_among(fixed, validation, **options)
+    growing = {f"MotionMatch(k={k}, recent={r})": MotionMatch(lags=5, k=k, recent=r).fit(train)
+               for k in KS for r in RECENTS}
+    grow_name, grow_policy = calibrate_among(growing, validation, grow=True, **options)
+    scores = {"VAR(5)": var_policy.calibration.score, fixed_name: fixed_policy.calibration.score,
+              grow_name + " growing": grow_policy.calibration.score}
     recent = train + validation
+    grown = [MotionMatch(**growing[grow_name].get_params()).fit(recent)]
+    for episode in test[:-1]:
+        grown.append(copy.deepcopy(grown[-1]).extend(episode.q))
     out = {"Hold": (Hold().fit(recent), None),
            "VAR+auto": (VAR(lags=5).fit(recent), var_policy),
-           "MotionMatch+auto": (MotionMatch(**mms[mm_name].get_params()).fit(recent),
-                                mm_policy)}
-    out["auto (chosen)"] = out["VAR+auto" if pick == "VAR(5)" else "MotionMatch+auto"]
-    return {"models": out, "mm_name": mm_name, "pick": pick,
-            "scores": {"VAR(5)": var_policy.calibration.score,
-                       mm_name: mm_policy.calibration.score}}
+           "MotionMatch+auto (fit's index)": (
+               MotionMatch(**fixed[fixed_name].get_params()).fit(recent), fixed_policy),
+           "MotionMatch+auto (growing index)": (grown, grow_policy)}
+    pick = min(scores, key=scores.get)
+    out["auto (chosen)"] = out[{"VAR(5)": "VAR+auto", fixed_name: "MotionMatch+auto (fit's index)"}
+                               .get(pick, "MotionMatch+auto (growing index)")]
+    return {"models": out, "mm_name": grow_name, "fixed_name": fixed_name, "pick": pick,
+            "scores": scores}
+
+
+def model_for(model, episode: int):
+    """The forecaster that serves test episode ``episode`` (one, or one per episode)."""
+    return model[episode] if isinstance(model, list) else model
 
 
 def bursts(test: list, length: int, count: int, rng: np.random.Generator) -> list:
@@ -142,10 +163,11 @@ def figure(setup: dict, test: list, burst: tuple[int, int], length: int, path: P
     q, period = seg.q, seg.period_s
     t = np.arange(len(q)) * period
     models = setup["models"]
-    mm, mm_policy = models["MotionMatch+auto"]
+    mm, mm_policy = models[GROWING]
+    mm = model_for(mm, k)
     plan, spread = mm.plan_with_spread(q[:start], length)
-    runs = {name: run_burst(*models[name], seg, start, length)[0]
-            for name in ("Hold", "VAR+auto", "MotionMatch+auto")}
+    runs = {name: run_burst(model_for(models[name][0], k), models[name][1], seg, start, length)[0]
+            for name in ("Hold", "VAR+auto", GROWING)}
     moving = np.argsort(np.ptp(q[start:start + length], axis=0))[::-1][:3]
     lo, hi = max(0, start - 30), min(len(q), start + length + 30)
     fig, axes = plt.subplots(len(moving), 1, figsize=(9, 7.5), sharex=True)
@@ -159,7 +181,7 @@ def figure(setup: dict, test: list, burst: tuple[int, int], length: int, path: P
         ax.fill_between(burst_t, plan[:, j] - spread[:, j], plan[:, j] + spread[:, j],
                         color="tab:blue", alpha=0.2, lw=0, label="MotionMatch plan +- 1 sd")
         ax.plot(burst_t, plan[:, j], color="tab:blue", lw=1, ls="--", label="MotionMatch plan")
-        ax.plot(burst_t, runs["MotionMatch+auto"][:, j], color="tab:blue", lw=1.5,
+        ax.plot(burst_t, runs[GROWING][:, j], color="tab:blue", lw=1.5,
                 label="MotionMatch+auto (executed)")
         ax.set_ylabel(f"{seg.joint_names[j]} [rad]")
     axes[0].legend(fontsize=7, ncol=3, loc="best")
@@ -187,14 +209,14 @@ def main() -> None:
 
     segments = load_robot("piper").map_recording(load_recording(PIPER))
     train, validation, test = split(segments)
-    setup = calibrated(train, validation, args.horizon_s, "piper")
+    setup = calibrated(train, validation, test, args.horizon_s, "piper")
     models = setup["models"]
     print(f"{len(segments)} segments: {len(train)} train, {len(validation)} validation, "
           f"{len(test)} test; period {segments[0].period_s * 1e3:.1f} ms; seed {args.seed}; "
           f"foreco {foreco.__version__}")
     print(f"validation scores (mean error ratio to Hold, lower is better): {setup['scores']}; "
           f"chosen: {setup['pick']}")
-    for name in ("VAR+auto", "MotionMatch+auto"):
+    for name in ("VAR+auto", "MotionMatch+auto (fit's index)", GROWING):
         print(f"  {name}: {models[name][1].calibration.note}")
     rng = np.random.default_rng(args.seed)
     train_q = [s.q for s in train + validation]
@@ -208,10 +230,11 @@ def main() -> None:
             seg = test[k]
             truth = seg.q[start:start + length]
             for name, (model, policy) in models.items():
-                executed, bad = run_burst(model, policy, seg, start, length)
+                executed, bad = run_burst(model_for(model, k), policy, seg, start, length)
                 errors[name].append(float(np.sqrt(np.mean((executed - truth) ** 2))))
                 violations[name] += bad
-            bounds["best past repetition"].append(oracle_repetition(train_q, seg.q[:start], truth))
+            seen = train_q + [s.q for s in test[:k]]   # what the growing index has seen
+            bounds["best past repetition"].append(oracle_repetition(seen, seg.q[:start], truth))
             bounds["path, not timing"].append(oracle_path(seg.q[:start], truth))
         examples[length] = chosen[int(np.argmax(errors["Hold"]))]
         hold = float(np.mean(errors["Hold"]))
@@ -241,7 +264,8 @@ def main() -> None:
     record = {"foreco": foreco.__version__, "seed": args.seed, "bursts": args.bursts,
               "horizon_s": args.horizon_s, "split": [len(train), len(validation), len(test)],
               "scores": setup["scores"], "chosen": setup["pick"],
-              "notes": {n: models[n][1].calibration.note for n in ("VAR+auto", "MotionMatch+auto")},
+              "notes": {n: models[n][1].calibration.note
+                        for n in ("VAR+auto", "MotionMatch+auto (fit's index)", GROWING)},
               "figure_burst": {"test_segment": examples[100][0], "start": examples[100][1]},
               "rows": {str(k): v for k, v in rows.items()}}
     with atomic_open(args.out / "long_outages_piper.json") as f:

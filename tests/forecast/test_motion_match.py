@@ -46,8 +46,8 @@ def chained_error(model, segment: np.ndarray, start: int, misses: int) -> float:
 
 def test_registered_and_made_by_name():
     model = make_forecaster("motionmatch", k=3)
-    assert isinstance(model, MotionMatch) and model.get_params() == {"lags": 5, "k": 3,
-                                                                     "eps": 1e-9}
+    assert isinstance(model, MotionMatch) and model.get_params() == {
+        "lags": 5, "k": 3, "eps": 1e-9, "recent": None}
 
 
 def planned_error(model, segment: np.ndarray, start: int, misses: int) -> float:
@@ -212,6 +212,8 @@ def test_exact_match_dominates():
     ({"lags": 0}, "'lags' must be an int >= 1, got 0"),
     ({"eps": 0.0}, "'eps' must be a finite number > 0, got 0.0"),
     ({"eps": float("inf")}, "'eps' must be a finite number > 0, got inf"),
+    ({"recent": 0}, "'recent' must be None or an int >= 1, got 0"),
+    ({"recent": 2.0}, "'recent' must be None or an int >= 1, got 2.0"),
 ])
 def test_bad_parameters_name_field_and_value(kwargs, message):
     with pytest.raises(ConfigError) as info:
@@ -260,3 +262,99 @@ def test_saved_model_rebuilds_the_tree_and_refuses_a_crossing_future(tmp_path):
     np.savez(tmp_path / "bad.npz", **{**arrays, "state_stop_": stop})
     with pytest.raises(DataError, match="future would leave its segment"):
         load_forecaster(tmp_path / "bad.npz")
+
+
+def _indexing(model: MotionMatch, segments: list[np.ndarray]) -> MotionMatch:
+    """A copy of ``model`` (its scale) that indexes exactly ``segments``."""
+    import copy
+
+    other = copy.deepcopy(model)
+    other._index(segments)
+    return other
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_extend_indexes_new_segments_as_a_fit_on_all_would_with_the_fits_scale(engine):
+    segments = pick_and_place(8, seed=12)
+    model = MotionMatch(k=6).fit(segments[:5])
+    scale = model.scale_.copy()
+    assert model.extend(segments[5:7]) is model and model.segments_added_ == 2
+    np.testing.assert_array_equal(model.scale_, scale)      # keys stay comparable
+    assert len(model.indexed_segments()) == 7
+    for got, sent in zip(model.indexed_segments(), segments[:7]):
+        np.testing.assert_array_equal(got, sent)
+    reference = _indexing(model, segments[:7])
+    model.query_engine = reference.query_engine = engine
+    history = segments[7][:90]
+    np.testing.assert_array_equal(model.plan_with_spread(history, 60)[0],
+                                  reference.plan_with_spread(history, 60)[0])
+    np.testing.assert_array_equal(model.predict(history, 5), reference.predict(history, 5))
+    # the new segments' windows are found: an exact copy of segment 6 matches itself
+    plan = model.plan(segments[6][:100], 40)
+    np.testing.assert_allclose(plan, segments[6][100:140], atol=1e-9)
+
+
+def test_recent_indexes_only_the_newest_segments_at_fit_and_after_extend():
+    segments = pick_and_place(7, seed=13)
+    model = MotionMatch(k=4, recent=3).fit(segments[:5])
+    assert [len(s) for s in model.indexed_segments()] == [len(s) for s in segments[2:5]]
+    model.extend(segments[5:7])
+    kept = model.indexed_segments()
+    assert len(kept) == 3
+    for got, sent in zip(kept, segments[4:7]):
+        np.testing.assert_array_equal(got, sent)
+    assert model.last_.min() >= 0 and model.stop_.max() == len(model.commands_)
+
+
+def test_recent_follows_the_operators_newest_habit():
+    # the operator drifts: in old segments joint 0 rises after the pose, in new ones it falls
+    rng = np.random.default_rng(14)
+    def segment(sign: float) -> np.ndarray:
+        t = np.arange(120)[:, None]
+        base = np.concatenate([np.zeros((60, 1)), sign * 0.01 * (t[60:] - 60)])
+        return np.hstack([base, 0.01 * t]) + 1e-4 * rng.normal(size=(120, 2))
+    old, new = [segment(+1.0) for _ in range(6)], [segment(-1.0) for _ in range(2)]
+    history = segment(-1.0)[:61]   # ends on the last common pose (t = 60)
+    everyone = MotionMatch(k=8).fit(old + new)
+    newest = MotionMatch(k=8, recent=2).fit(old + new)
+    assert everyone.plan(history, 30)[-1, 0] > 0          # outvoted by the old habit
+    assert newest.plan(history, 30)[-1, 0] < -0.2         # follows the new one
+
+
+def test_extend_checks_its_input():
+    segments = pick_and_place(4, seed=15)
+    model = MotionMatch(k=4).fit(segments[:3])
+    with pytest.raises(DataError, match="'y' has 2 joints but MotionMatch was fitted on 3"):
+        model.extend(segments[3][:, :2])
+    with pytest.raises(DataError, match="NaN|finite"):
+        model.extend(np.full((50, 3), np.nan))
+    before = len(model.last_)
+    model.extend(segments[3][:6])          # shorter than R + 2: adds nothing
+    assert len(model.last_) == before and not hasattr(model, "segments_added_")
+    with pytest.raises(Exception, match="not fitted|fit"):
+        MotionMatch().extend(segments[0])
+
+
+def test_saved_model_keeps_recent_and_extends_after_load(tmp_path):
+    segments = pick_and_place(6, seed=16)
+    model = MotionMatch(k=4, recent=2).fit(segments[:4])
+    loaded = load_forecaster(model.save(tmp_path / "mm.npz"))
+    assert loaded.recent == 2
+    model.extend(segments[4])
+    loaded.extend(segments[4])
+    np.testing.assert_array_equal(loaded.plan(segments[5][:80], 30), model.plan(segments[5][:80], 30))
+
+
+@pytest.mark.skipif("numba" not in ENGINES, reason="numba is not installed")
+def test_compiled_plan_equals_the_numpy_form_bit_for_bit():
+    segments = pick_and_place(6, seed=17)
+    model = MotionMatch(k=8).fit(segments[:5])
+    model.query_engine = "numba"
+    numpy_form = _indexing(model, model.indexed_segments())
+    numpy_form._plan_arrays = lambda: None        # the numpy arithmetic, same search
+    for start in (10, 70, 150, len(segments[5]) - 3):
+        window = segments[5][start - 5:start]
+        for steps in (1, 40, 300):             # 300: past every neighbour's segment end
+            got, want = model._plan(window, steps), numpy_form._plan(window, steps)
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])

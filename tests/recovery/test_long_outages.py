@@ -140,3 +140,44 @@ def _free_robot(d: int):
     from foreco.recovery.policy import JointLimits
 
     return JointLimits((-10.0,) * d, (10.0,) * d, (5.0,) * d, (50.0,) * d)
+
+
+def _drifting(n: int, seed: int) -> list[Trajectory]:
+    """The repeated motion, its reach growing 12 % a segment (an operator who drifts)."""
+    out = []
+    for k, s in enumerate(pick_and_place(n, seed=seed)):
+        out.append(Trajectory(s * (1.0 + 0.12 * k), PERIOD))
+    return out
+
+
+def test_grow_plans_each_validation_segment_with_the_earlier_ones_indexed():
+    from foreco.recovery.calibrate import _Growth, _owned_windows
+
+    segments = _drifting(9, seed=21)
+    train, validation = segments[:5], segments[5:]
+    model = MotionMatch(k=6).fit(train)
+    past, _, owner = _owned_windows(validation, model.lags, 30, 200)
+    models = _Growth(validation, owner).models(model)
+    for i in (0, 2, 3):
+        window = past[np.flatnonzero(owner == i)[0]][-model.lags:]
+        by_hand = MotionMatch(k=6).fit(train)
+        for earlier in validation[:i]:
+            by_hand.extend(earlier.q)
+        got = models[int(np.flatnonzero(owner == i)[0])]
+        assert len(got.indexed_segments()) == 5 + i
+        np.testing.assert_array_equal(got._plan(window, 30)[0], by_hand._plan(window, 30)[0])
+    assert len(model.indexed_segments()) == 5          # the caller's model is not touched
+
+
+def test_grow_calibration_sees_the_grown_index_and_scores_better_on_a_drift():
+    segments = _drifting(10, seed=22)
+    train, validation = segments[:5], segments[5:]
+    options = dict(limits=None, robot=_free_robot(3), horizon_s=1.0)
+    fixed = calibrate(MotionMatch(k=6).fit(train), validation, **options)
+    grown = calibrate(MotionMatch(k=6).fit(train), validation, grow=True, **options)
+    assert "index grown segment by segment" in grown.calibration.note
+    assert "grown" not in fixed.calibration.note
+    assert grown.calibration.score < 0.8 * fixed.calibration.score, (
+        grown.calibration.note, fixed.calibration.note)
+    with pytest.raises(ConfigError, match="'grow' is True but VAR has no growing index"):
+        calibrate(VAR(lags=5).fit(train), validation, grow=True, **options)

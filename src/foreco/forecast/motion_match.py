@@ -89,7 +89,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from foreco.errors import ConfigError, DataError
-from foreco.forecast.base import Forecaster, check_is_fitted, check_lags
+from foreco.forecast.base import Forecaster, check_is_fitted, check_lags, training_segments
 
 
 class MotionMatch(Forecaster):
@@ -104,6 +104,10 @@ class MotionMatch(Forecaster):
         other over bursts of 25 to 100 misses, docs/long_outages.md).
     eps : float
         Added to each distance before inverting (in units of the scaled key; > 0).
+    recent : int, optional
+        Index only the newest ``recent`` segments (of those given to :meth:`fit`, then
+        after each :meth:`extend`); None: all. The operator's motion drifts over a session,
+        so the most recent repetitions are the best evidence (docs/long_outages.md).
 
     Attributes
     ----------
@@ -119,16 +123,18 @@ class MotionMatch(Forecaster):
 
     name = "motionmatch"
     plans = True
-    _param_names = ("lags", "k", "eps")
+    _param_names = ("lags", "k", "eps", "recent")
     _state_names = ("commands_", "last_", "stop_", "scale_")
 
     #: ``"auto"`` (numba when installed), ``"numba"`` or ``"scipy"``: see the module notes
     query_engine: str = "auto"
 
-    def __init__(self, lags: int = 5, k: int = 16, eps: float = 1e-9) -> None:
+    def __init__(self, lags: int = 5, k: int = 16, eps: float = 1e-9,
+                 recent: int | None = None) -> None:
         self.lags = lags
         self.k = k
         self.eps = eps
+        self.recent = recent
 
     # -- parameters and fit -------------------------------------------------------------------
     def _validate_params(self) -> None:
@@ -138,6 +144,9 @@ class MotionMatch(Forecaster):
         if isinstance(self.eps, bool) or not isinstance(self.eps, (int, float, np.floating)) \
                 or not math.isfinite(self.eps) or self.eps <= 0:
             raise ConfigError(f"'eps' must be a finite number > 0, got {self.eps!r}")
+        if self.recent is not None and (isinstance(self.recent, bool) or not isinstance(
+                self.recent, (int, np.integer)) or self.recent < 1):
+            raise ConfigError(f"'recent' must be None or an int >= 1, got {self.recent!r}")
 
     @property
     def _key_size(self) -> int:
@@ -148,6 +157,20 @@ class MotionMatch(Forecaster):
 
     def _fit_segments(self, segments: list[np.ndarray]) -> None:
         lags = int(self.lags)
+        scale = [_safe_scale(np.std(np.vstack(segments), axis=0))]
+        if lags > 1:
+            steps = np.vstack([np.diff(s, axis=0) for s in segments])
+            scale.append(_safe_scale(np.std(steps, axis=0)))
+        self.scale_ = np.concatenate(scale)
+        self.n_features_ = int(segments[0].shape[1])  # set again by fit; needed by _after_load
+        self._index(segments)
+        self._note_fit(f"{len(self.last_):,} windows indexed, k = {self.k}")
+
+    def _index(self, segments: list[np.ndarray]) -> None:
+        """Index the windows of ``segments`` (the newest ``recent`` of them), scale kept."""
+        lags = int(self.lags)
+        if self.recent is not None:
+            segments = segments[-int(self.recent):]
         commands = segments[0] if len(segments) == 1 else np.vstack(segments)
         lengths = np.array([len(s) for s in segments], dtype=np.int64)
         first = np.concatenate(([0], np.cumsum(lengths)[:-1]))
@@ -162,16 +185,44 @@ class MotionMatch(Forecaster):
             raise ConfigError(f"'k' is {self.k} but the training data give only {len(last)} "
                               f"windows of {lags} commands with a next command (fit on more "
                               f"data or choose k <= {len(last)})")
-        scale = [_safe_scale(np.std(commands, axis=0))]
-        if lags > 1:
-            steps = np.vstack([np.diff(s, axis=0) for s in segments])
-            scale.append(_safe_scale(np.std(steps, axis=0)))
         self.commands_ = np.ascontiguousarray(commands, dtype=np.float64)
         self.last_, self.stop_ = last, stop
-        self.scale_ = np.concatenate(scale)
-        self.n_features_ = int(commands.shape[1])  # set again by fit; needed by _after_load
         self._after_load()
-        self._note_fit(f"{len(last):,} windows indexed, k = {self.k}")
+
+    def indexed_segments(self) -> list[np.ndarray]:
+        """The segments whose windows are indexed, oldest first (views of ``commands_``).
+
+        Every indexed segment has windows (fit and :meth:`extend` leave out those shorter
+        than R + 2), so the distinct ``stop_`` rows are exactly the segments' ends."""
+        check_is_fitted(self)
+        ends = np.unique(self.stop_)
+        starts = np.concatenate(([0], ends[:-1]))
+        return [self.commands_[a:b] for a, b in zip(starts, ends)]
+
+    def extend(self, y: Any) -> "MotionMatch":
+        """Add the windows of new segments ``y`` (a Trajectory, an array (T, d) or a list of
+        them: e.g. the episodes an agent received since the fit) to the index; return self.
+
+        The key's scale stays the fit's (keys made before and after are comparable); with
+        ``recent`` set, only the newest ``recent`` segments stay indexed. Segments shorter
+        than R + 2 commands add nothing (as in fit); ``segments_added_`` counts those added.
+
+        Raises
+        ------
+        DataError
+            If a segment is malformed or has another number of joints than the fit's.
+        """
+        check_is_fitted(self)
+        data = training_segments(y, "y")
+        if data.arrays[0].shape[1] != self.n_features_:
+            raise DataError(f"'y' has {data.arrays[0].shape[1]} joints but MotionMatch was "
+                            f"fitted on {self.n_features_}")
+        new = [np.ascontiguousarray(a, dtype=np.float64) for a in data.arrays
+               if len(a) >= self.history_length + 2]
+        if new:
+            self._index(self.indexed_segments() + new)
+            self.segments_added_ = getattr(self, "segments_added_", 0) + len(new)
+        return self
 
     def _expected_state_shapes(self) -> dict[str, tuple[int, ...]]:
         return {"scale_": (self._key_size,)}
@@ -199,6 +250,7 @@ class MotionMatch(Forecaster):
         self._tree = cKDTree(keys, leafsize=_LEAF_SIZE)
         self._moves = np.ascontiguousarray(commands[last + 1] - commands[last])
         self._flat: tuple | None = None  # the compiled search's arrays, built when first used
+        self._follow_arrays: tuple | None = None  # and the compiled plan's
 
     def _kernel_arrays(self) -> tuple | None:
         """The compiled search's arguments (after the window), or None for ``"scipy"``."""
@@ -217,6 +269,19 @@ class MotionMatch(Forecaster):
                           np.ascontiguousarray(self._tree.data[order]),
                           np.ascontiguousarray(self._moves[order]), *nodes)
         return self._flat
+
+    def _plan_arrays(self) -> tuple | None:
+        """:func:`_follow`'s arguments after the window (the compiled plan), or None for the
+        ``"scipy"`` engine. Also what a compiled recovery kernel needs to plan a burst."""
+        flat = self._kernel_arrays()
+        if flat is None:
+            return None
+        if self._follow_arrays is None:
+            inverse, lags, k, eps, keys, _moves, *nodes = flat
+            self._follow_arrays = (inverse, lags, k, eps, keys, *nodes,
+                                   np.ascontiguousarray(self._tree.indices, dtype=np.int64),
+                                   self.last_, self.stop_, self.commands_)
+        return self._follow_arrays
 
     # -- forecast -----------------------------------------------------------------------------
     def _keys(self, windows: np.ndarray) -> np.ndarray:
@@ -266,6 +331,11 @@ class MotionMatch(Forecaster):
 
     def _plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The followed neighbours' futures (the module notes) and their weighted spread."""
+        arrays = self._plan_arrays()
+        if arrays is not None:     # compiled: the search and the futures in one call
+            plan, spread = np.empty((steps, window.shape[1])), np.empty((steps, window.shape[1]))
+            _numba_follow()(np.ascontiguousarray(window)[None], *arrays, plan, spread)
+            return plan, spread
         weight, index = self._nearest(window[None])
         last, stop = self.last_[index[0]], self.stop_[index[0]]
         rows = np.minimum(last[:, None] + np.arange(1, steps + 1), stop[:, None] - 1)
@@ -435,6 +505,48 @@ def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  #
                 spreads[row, j] = np.sqrt(var)
 
 
+def _follow(windows, inverse, lags, k, eps, keys, dims, splits, lesser, greater,  # noqa: ANN001
+            start, end, order, last, stop, commands, plan, spread):
+    """Compiled plan of ``windows[0]`` (numba source; the module notes, "Plan").
+
+    The k nearest keys (:func:`_nearest_rows`, leaf order; ``order`` maps them to window
+    numbers), their inverse-distance weights, then per step h = 1 .. len(plan) the weighted
+    move of each neighbour's own future ``commands[min(last + h, stop - 1)] - commands[last]``
+    added to the window's last pose, and the weighted standard deviation of those moves into
+    ``spread``. The same operations in the same order as the numpy form of ``_plan``.
+    """
+    d = windows.shape[2]
+    dist = np.empty((1, k))
+    which = np.empty((1, k), dtype=np.int64)
+    _nearest_rows(windows, inverse, lags, k, keys, dims, splits, lesser, greater, start, end,
+                  dist, which)
+    weight = np.empty(k)
+    total = 0.0
+    for m in range(k):
+        weight[m] = 1.0 / (dist[0, m] + eps)
+        total += weight[m]
+    for m in range(k):
+        weight[m] = weight[m] / total
+    rows = np.empty(k, dtype=np.int64)
+    move = np.empty(k)
+    for h in range(plan.shape[0]):
+        for m in range(k):
+            w = order[which[0, m]]
+            rows[m] = min(last[w] + h + 1, stop[w] - 1)
+        for j in range(d):
+            mean = 0.0
+            for m in range(k):
+                w = order[which[0, m]]
+                move[m] = commands[rows[m], j] - commands[last[w], j]
+                mean += weight[m] * move[m]
+            var = 0.0
+            for m in range(k):
+                dev = move[m] - mean
+                var += weight[m] * dev * dev
+            plan[h, j] = windows[0, lags - 1, j] + mean
+            spread[h, j] = np.sqrt(var)
+
+
 def _compiled() -> Any:
     """(match, nearest) compiled, or None without numba (imported lazily)."""
     try:
@@ -446,7 +558,8 @@ def _compiled() -> Any:
     key, search = njit_cached(_window_key), njit_cached(_search)
     nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search))
     match = njit_cached(rebind(_match, _nearest_rows=nearest))
-    return match, nearest
+    follow = njit_cached(rebind(_follow, _nearest_rows=nearest))
+    return match, nearest, follow
 
 
 _COMPILED: Any = None
@@ -464,3 +577,9 @@ def _numba_nearest() -> Any:
     """:func:`_nearest_rows` compiled (call only after :func:`_numba_match` found numba)."""
     _numba_match()
     return _COMPILED[1]
+
+
+def _numba_follow() -> Any:
+    """:func:`_follow` compiled (call only after :func:`_numba_match` found numba)."""
+    _numba_match()
+    return _COMPILED[2]

@@ -84,6 +84,13 @@ def data_hash(segments: Any) -> str:
 def _windows(segments: list, lags: int, horizon: int, max_windows: int
              ) -> tuple[np.ndarray, np.ndarray]:
     """History windows (N, max(R, 2), d) and the true future (N, horizon, d), evenly strided."""
+    past, future, _ = _owned_windows(segments, lags, horizon, max_windows)
+    return past, future
+
+
+def _owned_windows(segments: list, lags: int, horizon: int, max_windows: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_windows` and, per window, the number of the segment it comes from."""
     need = max(lags, 2)
     usable = [s.q for s in segments if len(s) >= need + horizon]
     if not usable:
@@ -92,21 +99,25 @@ def _windows(segments: list, lags: int, horizon: int, max_windows: int
                         f"(R = {lags} history + {horizon} horizon); the longest has {longest}")
     total = sum(len(q) - need - horizon + 1 for q in usable)
     stride = max(1, math.ceil(total / max_windows))
-    past, future = [], []
-    for q in usable:
+    past, future, owner = [], [], []
+    for number, s in enumerate(segments):
+        q = s.q
+        if len(q) < need + horizon:
+            continue
         starts = np.arange(need, len(q) - horizon + 1, stride)
         past.append(np.stack([q[t - need:t] for t in starts]))
         future.append(np.stack([q[t:t + horizon] for t in starts]))
-    return np.concatenate(past), np.concatenate(future)
+        owner.append(np.full(len(starts), number))
+    return np.concatenate(past), np.concatenate(future), np.concatenate(owner)
 
 
-def _chain(forecaster: Forecaster, form: tuple | None, past: np.ndarray, horizon: int
-           ) -> np.ndarray:
+def _chain(forecaster: Forecaster, form: tuple | None, past: np.ndarray, horizon: int,
+           grow: "_Growth | None" = None) -> np.ndarray:
     """The fed-back forecasts (N, horizon, d) from each window (no real command arrives);
     a planning forecaster's plans (see :func:`_plans`)."""
     lags = forecaster.history_length
     if forecaster.plans:
-        return _plans(forecaster, past, horizon)[0]
+        return _plans(forecaster, past, horizon, grow)[0]
     window = past[:, -lags:].copy()
     out = np.empty((len(past), horizon, past.shape[2]))
     for k in range(horizon):
@@ -122,15 +133,35 @@ def _chain(forecaster: Forecaster, form: tuple | None, past: np.ndarray, horizon
     return out
 
 
-def _plans(forecaster: Forecaster, past: np.ndarray, horizon: int
-           ) -> tuple[np.ndarray, np.ndarray | None]:
+class _Growth:
+    """The validation segments and each window's segment number, for ``grow``: a window of
+    segment i is planned by the forecaster extended with segments 0 .. i - 1 (its index grows
+    as a deployed agent's does, episode by episode)."""
+
+    def __init__(self, segments: list, owner: np.ndarray) -> None:
+        self.segments, self.owner = segments, owner
+
+    def models(self, forecaster: Forecaster) -> list[Forecaster]:
+        """Per window, the model that plans it (one copy per segment, extended in order)."""
+        import copy
+
+        model, per_segment = copy.deepcopy(forecaster), []
+        for segment in self.segments:
+            per_segment.append(model)
+            model = copy.deepcopy(model).extend(segment.q)
+        return [per_segment[i] for i in self.owner]
+
+
+def _plans(forecaster: Forecaster, past: np.ndarray, horizon: int,
+           grow: _Growth | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Plans (N, horizon, d) of a planning forecaster from each window, and their spreads
     (N, horizon, d), None if it reports none; remembered for the last call (the search asks
     for the same windows once per radius)."""
-    key = (id(forecaster), past.shape, horizon, hash(past.tobytes()))
+    key = (id(forecaster), past.shape, horizon, hash(past.tobytes()), grow is not None)
     if _PLAN_MEMO.get("key") != key:
         lags = forecaster.history_length
-        made = [forecaster._plan(np.ascontiguousarray(w[-lags:]), horizon) for w in past]
+        models = [forecaster] * len(past) if grow is None else grow.models(forecaster)
+        made = [m._plan(np.ascontiguousarray(w[-lags:]), horizon) for m, w in zip(models, past)]
         plans = np.stack([m[0] for m in made])
         spreads = None if made[0][1] is None else np.stack([m[1] for m in made])
         _PLAN_MEMO.clear()
@@ -141,13 +172,14 @@ def _plans(forecaster: Forecaster, past: np.ndarray, horizon: int
 _PLAN_MEMO: dict = {}
 
 
-def _spread_limits(forecaster: Forecaster, past: np.ndarray, horizon: int
+def _spread_limits(forecaster: Forecaster, past: np.ndarray, horizon: int,
+                   grow: _Growth | None = None
                    ) -> tuple[tuple[float | None, ...], np.ndarray | None]:
     """The ``fade.spread_limit`` values the search tries, and the plans' largest spread over
     joints (N, horizon); (None,) and None for a forecaster without a plan spread."""
     if not forecaster.plans:
         return (None,), None
-    spreads = _plans(forecaster, past, horizon)[1]
+    spreads = _plans(forecaster, past, horizon, grow)[1]
     if spreads is None:
         return (None,), None
     widest = np.max(spreads, axis=2)
@@ -240,7 +272,7 @@ def _stable_form(forecaster: Forecaster, max_radius: float) -> tuple | None:
 def calibrate(forecaster: Forecaster, validation: Any, period_s: float | None = None, *,
               robot: Any = "niryo_one", limits: JointLimits | None = None,
               horizon_s: float = 1.0, guard_margin: float = 2.0, limit_margin: float = 1.25,
-              max_windows: int = 2000) -> RecoveryPolicy:
+              max_windows: int = 2000, grow: bool = False) -> RecoveryPolicy:
     """The ``auto`` policy of ``forecaster`` for data like ``validation``.
 
     Parameters
@@ -263,6 +295,11 @@ def calibrate(forecaster: Forecaster, validation: Any, period_s: float | None = 
         Margin of :meth:`JointLimits.for_data`.
     max_windows : int
         At most this many validation windows are measured.
+    grow : bool
+        For a forecaster whose index grows (one with ``extend``: MotionMatch), measure it as
+        it will be deployed: a window of validation segment i is planned with segments
+        0 .. i - 1 added to its index (segments in their recorded order). False: the index
+        stays the fit's.
 
     Returns
     -------
@@ -271,15 +308,22 @@ def calibrate(forecaster: Forecaster, validation: Any, period_s: float | None = 
         the curves, the data's hash and what was chosen; its label is ``"auto"``.
     """
     segments, period, horizon = _setup(forecaster, validation, period_s, horizon_s)
-    past, future = _windows(segments, forecaster.history_length, horizon, max_windows)
+    past, future, owner = _owned_windows(segments, forecaster.history_length, horizon,
+                                         max_windows)
+    growth = None
+    if grow:
+        if not (forecaster.plans and callable(getattr(forecaster, "extend", None))):
+            raise ConfigError(f"'grow' is True but {type(forecaster).__name__} has no growing "
+                              f"index (a planning forecaster with extend(), e.g. MotionMatch)")
+        growth = _Growth(segments, owner)
     hold = _squared(np.repeat(past[:, -1:], horizon, axis=1), future)
     scale = np.where(hold > 0, hold, np.inf)       # a depth where Hold is exact counts 0
     # score, radius, after, factor, spread limit, chain curve, chosen curve
     best = (math.inf, 1.0, 0, 0.0, None, hold, hold)
     radii = RADII if _stable_form(forecaster, 1.0) is not None else (1.0,)
-    spread_limits, widest = _spread_limits(forecaster, past, horizon)
+    spread_limits, widest = _spread_limits(forecaster, past, horizon, growth)
     for radius in radii:
-        chain = _chain(forecaster, _stable_form(forecaster, radius), past, horizon)
+        chain = _chain(forecaster, _stable_form(forecaster, radius), past, horizon, growth)
         chain_curve = _squared(chain, future)
         for after in (a for a in AFTERS if a <= horizon):
             for factor in FACTORS:
@@ -307,7 +351,8 @@ def calibrate(forecaster: Forecaster, validation: Any, period_s: float | None = 
         chain=tuple(chain_curve.tolist()), hold=tuple(hold.tolist()),
         chosen=tuple(chosen.tolist()), max_radius=radius, velocity_radius=vradius,
         score=score,
-        note=(f"{len(past)} windows from {len(segments)} segment(s); "
+        note=(f"{len(past)} windows from {len(segments)} segment(s)"
+              + (", index grown segment by segment" if grow else "") + "; "
               f"{'plan' if forecaster.plans else 'chain'} for {after} miss(es)"
               + ("" if spread_limit is None else
                  f" (fewer where its spread passes {spread_limit:.3g})")
