@@ -54,6 +54,10 @@ LENGTHS = (25, 50, 100)
 KS = (8, 16, 32, 64)
 #: MotionMatch's ``recent`` candidates with the growing index (None: every episode seen)
 RECENTS = (None, 8, 16)
+#: and its ``lead`` candidates (VAR's chain for the first misses, then the matches)
+LEADS = (0, 4)
+#: its k candidates with the growing index
+GROWING_KS = (16, 32, 64)
 GROWING = "MotionMatch+auto (growing index)"
 
 
@@ -75,8 +79,9 @@ def calibrated(train: list, validation: list, test: list, horizon_s: float, robo
     var_policy = calibrate(VAR(lags=5).fit(train), validation, **options)
     fixed = {f"MotionMatch(k={k})": MotionMatch(lags=5, k=k).fit(train) for k in KS}
     fixed_name, fixed_policy = calibrate_among(fixed, validation, **options)
-    growing = {f"MotionMatch(k={k}, recent={r})": MotionMatch(lags=5, k=k, recent=r).fit(train)
-               for k in KS for r in RECENTS}
+    growing = {f"MotionMatch(k={k}, recent={r}, lead={a})":
+               MotionMatch(lags=5, k=k, recent=r, lead=a).fit(train)
+               for k in GROWING_KS for r in RECENTS for a in LEADS}
     grow_name, grow_policy = calibrate_among(growing, validation, grow=True, **options)
     scores = {"VAR(5)": var_policy.calibration.score, fixed_name: fixed_policy.calibration.score,
               grow_name + " growing": grow_policy.calibration.score}

@@ -47,7 +47,7 @@ def chained_error(model, segment: np.ndarray, start: int, misses: int) -> float:
 def test_registered_and_made_by_name():
     model = make_forecaster("motionmatch", k=3)
     assert isinstance(model, MotionMatch) and model.get_params() == {
-        "lags": 5, "k": 3, "eps": 1e-9, "recent": None}
+        "lags": 5, "k": 3, "eps": 1e-9, "recent": None, "lead": 0}
 
 
 def planned_error(model, segment: np.ndarray, start: int, misses: int) -> float:
@@ -214,6 +214,7 @@ def test_exact_match_dominates():
     ({"eps": float("inf")}, "'eps' must be a finite number > 0, got inf"),
     ({"recent": 0}, "'recent' must be None or an int >= 1, got 0"),
     ({"recent": 2.0}, "'recent' must be None or an int >= 1, got 2.0"),
+    ({"lead": -1}, "'lead' must be an int >= 0, got -1"),
 ])
 def test_bad_parameters_name_field_and_value(kwargs, message):
     with pytest.raises(ConfigError) as info:
@@ -358,3 +359,33 @@ def test_compiled_plan_equals_the_numpy_form_bit_for_bit():
             got, want = model._plan(window, steps), numpy_form._plan(window, steps)
             np.testing.assert_array_equal(got[0], want[0])
             np.testing.assert_array_equal(got[1], want[1])
+
+
+def test_lead_plans_the_first_misses_with_a_var_then_continues_the_matches():
+    segments = pick_and_place(7, seed=18)
+    plain = MotionMatch(k=8).fit(segments[:6])
+    led = MotionMatch(k=8, lead=3).fit(segments[:6])
+    var = VAR(lags=5).fit(segments[:6])
+    history = segments[6][:90]
+    plan, spread = led.plan_with_spread(history, 40)
+    base, base_spread = plain.plan_with_spread(history, 40)
+    # the first 3 misses: the VAR's chain (its lag sum in the kernels' order: equal within
+    # rounding to VAR.predict), with the VAR's chain spread
+    np.testing.assert_allclose(plan[:3], var.predict(history, 3), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(spread[:3], var.chain_spread(3), rtol=1e-12)
+    # then the matches' own motion, continued from the VAR's third forecast
+    np.testing.assert_allclose(plan[3:] - plan[2], base[3:] - base[2], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(spread[3:], base_spread[3:])
+    # a plan shorter than the lead is the chain alone
+    np.testing.assert_allclose(led.plan(history, 2), var.predict(history, 2), atol=1e-12)
+    # the lead state is saved and checked on load
+    import tempfile, pathlib
+    with tempfile.TemporaryDirectory() as tmp:
+        path = led.save(pathlib.Path(tmp) / "led.npz")
+        np.testing.assert_array_equal(load_forecaster(path).plan(history, 40), plan)
+        with np.load(path) as archive:
+            arrays = {k: v for k, v in archive.items() if k != "state_lead_coef_"}
+        np.savez(pathlib.Path(tmp) / "bad.npz", **arrays)
+        with pytest.raises(DataError, match="'lead' is 3 but the lead VAR's arrays"):
+            load_forecaster(pathlib.Path(tmp) / "bad.npz")
+    assert not hasattr(plain, "lead_coef_") or plain.lead_coef_ is None

@@ -104,6 +104,14 @@ class MotionMatch(Forecaster):
         other over bursts of 25 to 100 misses, docs/long_outages.md).
     eps : float
         Added to each distance before inverting (in units of the scaled key; > 0).
+    lead : int
+        The first ``lead`` misses of a plan are a VAR(R)'s chain (OLS on the same training
+        segments), and the neighbours' futures then continue from its last forecast: a
+        linear model is several times better than the matches over the first few misses,
+        the matches far better after about ten (measured on the Piper recording,
+        docs/long_outages.md). 0: the neighbours from the first miss. The calibration picks
+        it per data (among candidates), so a burst is VAR, then MotionMatch, then fade and
+        hold, each where it pays.
     recent : int, optional
         Index only the newest ``recent`` segments (of those given to :meth:`fit`, then
         after each :meth:`extend`); None: all. The operator's motion drifts over a session,
@@ -123,18 +131,21 @@ class MotionMatch(Forecaster):
 
     name = "motionmatch"
     plans = True
-    _param_names = ("lags", "k", "eps", "recent")
+    _param_names = ("lags", "k", "eps", "recent", "lead")
     _state_names = ("commands_", "last_", "stop_", "scale_")
+    #: the lead VAR's coefficients, intercept and residual covariance (``lead > 0``)
+    _optional_state_names = ("lead_coef_", "lead_intercept_", "lead_sigma_u_")
 
     #: ``"auto"`` (numba when installed), ``"numba"`` or ``"scipy"``: see the module notes
     query_engine: str = "auto"
 
     def __init__(self, lags: int = 5, k: int = 16, eps: float = 1e-9,
-                 recent: int | None = None) -> None:
+                 recent: int | None = None, lead: int = 0) -> None:
         self.lags = lags
         self.k = k
         self.eps = eps
         self.recent = recent
+        self.lead = lead
 
     # -- parameters and fit -------------------------------------------------------------------
     def _validate_params(self) -> None:
@@ -147,6 +158,9 @@ class MotionMatch(Forecaster):
         if self.recent is not None and (isinstance(self.recent, bool) or not isinstance(
                 self.recent, (int, np.integer)) or self.recent < 1):
             raise ConfigError(f"'recent' must be None or an int >= 1, got {self.recent!r}")
+        if isinstance(self.lead, bool) or not isinstance(self.lead, (int, np.integer)) \
+                or self.lead < 0:
+            raise ConfigError(f"'lead' must be an int >= 0, got {self.lead!r}")
 
     @property
     def _key_size(self) -> int:
@@ -163,6 +177,13 @@ class MotionMatch(Forecaster):
             scale.append(_safe_scale(np.std(steps, axis=0)))
         self.scale_ = np.concatenate(scale)
         self.n_features_ = int(segments[0].shape[1])  # set again by fit; needed by _after_load
+        if self.lead:
+            from foreco.forecast.var import fit_var_ols
+
+            self.lead_coef_, self.lead_intercept_, self.lead_sigma_u_ = fit_var_ols(
+                segments, lags, "c", residual_cov=True)
+        else:
+            self.lead_coef_ = self.lead_intercept_ = self.lead_sigma_u_ = None
         self._index(segments)
         self._note_fit(f"{len(self.last_):,} windows indexed, k = {self.k}")
 
@@ -251,6 +272,27 @@ class MotionMatch(Forecaster):
         self._moves = np.ascontiguousarray(commands[last + 1] - commands[last])
         self._flat: tuple | None = None  # the compiled search's arrays, built when first used
         self._follow_arrays: tuple | None = None  # and the compiled plan's
+        self._lead_form = self._lead_spread = None
+        if self.lead:
+            self._load_lead()
+
+    def _load_lead(self) -> None:
+        """The lead VAR's lag-sum form (weights transposed, intercept) and chain spread."""
+        from foreco.forecast.var import VAR, stacked_weights
+
+        coef, intercept = getattr(self, "lead_coef_", None), getattr(self, "lead_intercept_", None)
+        d, lags = self.n_features_, int(self.lags)
+        if coef is None or intercept is None or np.shape(coef) != (lags, d, d) \
+                or np.shape(intercept) != (d,):
+            raise DataError(f"MotionMatch: 'lead' is {self.lead} but the lead VAR's arrays are "
+                            f"missing or misshapen (lead_coef_ must be {(lags, d, d)}, "
+                            f"lead_intercept_ {(d,)})")
+        self._lead_form = (np.ascontiguousarray(stacked_weights(coef).T),
+                           np.ascontiguousarray(intercept, dtype=np.float64))
+        var = VAR(lags=lags)
+        var.coef_, var.intercept_ = coef, intercept
+        var.sigma_u_ = getattr(self, "lead_sigma_u_", None)
+        self._lead_spread = var.chain_spread(int(self.lead))
 
     def _kernel_arrays(self) -> tuple | None:
         """The compiled search's arguments (after the window), or None for ``"scipy"``."""
@@ -330,7 +372,16 @@ class MotionMatch(Forecaster):
 
 
     def _plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """The followed neighbours' futures (the module notes) and their weighted spread."""
+        """The followed neighbours' futures (the module notes) and their weighted spread,
+        after the lead VAR's chain for the first ``lead`` misses."""
+        plan, spread = self._follow_plan(window, steps)
+        if not self.lead:
+            return plan, spread
+        return lead_handover(window, plan, spread, *self._lead_form, int(self.lead),
+                             self._lead_spread)
+
+    def _follow_plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The neighbours followed from the first miss (the plan for ``lead = 0``)."""
         arrays = self._plan_arrays()
         if arrays is not None:     # compiled: the search and the futures in one call
             plan, spread = np.empty((steps, window.shape[1])), np.empty((steps, window.shape[1]))
@@ -363,6 +414,31 @@ class MotionMatch(Forecaster):
         # sequential sums (cumsum): the same bits for one window as for many
         weight /= np.cumsum(weight, axis=1)[:, -1:]
         return weight, index
+
+
+def lead_handover(window: np.ndarray, plan: np.ndarray, spread: np.ndarray,
+                  weights_t: np.ndarray, intercept: np.ndarray, lead: int,
+                  lead_spread: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The plan with its first ``lead`` steps replaced by the linear chain from ``window`` and
+    the rest continued from there: ``out[h] = chain[a - 1] + (plan[h] - plan[a - 1])`` for
+    h >= a = min(lead, steps). The chain is the fixed-order lag sum
+    (:func:`~foreco.recovery.compiled.lag_sum_step`, the compiled kernels' arithmetic); its
+    spread is the lead VAR's chain spread (``lead_spread``; the plan's own where None), the
+    continued steps keep the neighbours' spread."""
+    from foreco.recovery.compiled import lag_sum_step
+
+    a = min(int(lead), len(plan))
+    out, out_spread = plan.copy(), spread.copy()
+    buffer = np.ascontiguousarray(window, dtype=np.float64).copy()
+    for h in range(a):
+        out[h] = lag_sum_step(buffer, weights_t, intercept)
+        buffer[:-1] = buffer[1:]
+        buffer[-1] = out[h]
+    if a < len(plan):
+        out[a:] = out[a - 1] + (plan[a:] - plan[a - 1])
+    if lead_spread is not None:
+        out_spread[:a] = lead_spread[:a]
+    return out, out_spread
 
 
 def _safe_scale(std: np.ndarray) -> np.ndarray:

@@ -23,6 +23,11 @@ running). ``processing_misses`` counts the misses that the processing made:
 the tick would have been within a period without it (lateness minus that CPU time <= one
 period); ``processing`` gives its p50 / p99 / max per tick.
 
+A growing index (``grow_index``): the on-time commands of a session, in their unbroken runs,
+are kept while it runs; when it ends, a background thread copies the forecaster, adds the runs
+(``extend``) and builds its search arrays; the next session to open takes that copy. So no tick
+ever waits for the rebuild, and a session never changes model in the middle of a burst.
+
 Sessions and the clock: see :mod:`foreco.runtime.clock`. The first valid command opens a
 session: its send time, minus ``seq * period``, fixes the session's slot schedule; slots count
 from that command's sequence number. A controller restart (the decoder's replay guard accepts
@@ -148,6 +153,10 @@ class Agent:
         self.spread_slots_total = 0
         self.spread_max_rad: float | None = None  # the largest over the run
         self._line_spread: tuple[int, float] | None = None  # latest since the last line
+        self.forecaster = setup.forecaster  # the index may grow: the next session's model
+        self.index = IndexGrowth(self.forecaster) if cfg.grow_index else None
+        if getattr(self.forecaster, "plans", False):
+            warm_plans(self.forecaster)  # compile or load the plan now, not at a first miss
 
     def _open_boxes(self, cfg) -> None:
         transport, period = self.transport, cfg.period_s
@@ -264,11 +273,19 @@ class Agent:
         t_s = (now_ns - self._schedule.t0_ns) / 1e9
         if self._core.on_command(slot, command.joints, t_s, command.forecast):
             self._accepted.add(slot)
+            if self.index is not None:
+                self.index.arrived(slot, command.joints)
 
     def _open_session(self, command: Command) -> None:
         setup = self.setup
-        self._core = self._core_class(setup.forecaster, self.config.period_s, self._deadline_s,
-                                  initial=np.array(command.joints), policy=setup.policy)
+        if self.index is not None:
+            grown = self.index.take()
+            if grown is not None:
+                self.forecaster = grown
+                self.events.append({"event": "index grown", "slot": self.ticks,
+                                    "windows": len(grown.last_)})
+        self._core = self._core_class(self.forecaster, self.config.period_s, self._deadline_s,
+                                      initial=np.array(command.joints), policy=setup.policy)
         self._seq0 = command.seq
         epoch_wall = command.sent_ns - self.config.clock_offset_ns  # send time of this command
         epoch_mono = epoch_wall - self._offset_ns
@@ -288,6 +305,8 @@ class Agent:
         self.events.append({"event": reason, "slot": self.ticks, "wall_ns": time.time_ns(),
                             "session_ticks": self._next})
         self._core = None
+        if self.index is not None:
+            self.index.session_ended(self.forecaster)
         self.log.maybe_flush(1 << 62)
 
     def _tick(self, now_ns: int, due_ns: int) -> None:
@@ -296,6 +315,8 @@ class Agent:
         self._accepted.discard(slot)
         q, status = self._core.tick(slot)
         spread = self._core.forecast_spread if status == _FORECAST else None
+        if self.index is not None:
+            self.index.ticked(slot, received)
         self._next = slot + 1
         lateness = now_ns - due_ns
         self.lateness_ns.append(lateness)
@@ -387,7 +408,7 @@ class Agent:
             "transport": self.transport.kind,
             "endpoint": self.endpoint,
             "policy": self.setup.policy.label(),
-            "forecaster": repr(self.setup.forecaster),
+            "forecaster": repr(self.forecaster),
             "warnings": list(self.setup.warnings),
             "authenticated": self.setup.key is not None,
             "ticks": self.ticks,
@@ -416,4 +437,104 @@ class Agent:
             "log_rows": self.log.rows,
             "spread_max_rad": self.spread_max_rad,
             "forecast_spread": self.spread_record(),
+            "index": None if self.index is None else self.index.record(self.forecaster),
         }
+
+
+def warm_plans(forecaster) -> None:
+    """Make one short plan, so that the compiled search is loaded and its arrays are built
+    before any tick needs them (the first plan otherwise costs milliseconds at a miss)."""
+    d, lags = forecaster.n_features_, forecaster.history_length
+    forecaster._plan(np.zeros((lags, d)), 2)
+
+
+class IndexGrowth:
+    """The agent's growing index: the runs of on-time commands of the running session, and the
+    grown copy of the forecaster a background thread makes when the session ends."""
+
+    def __init__(self, forecaster) -> None:
+        self._min_run = forecaster.history_length + 2   # what extend() can index
+        self._arrived: dict[int, np.ndarray] = {}
+        self._run: list[np.ndarray] = []
+        self._runs: list[np.ndarray] = []
+        self._lock = threading.Lock()
+        self._pending: list[np.ndarray] = []
+        self._grown = None
+        self._worker: threading.Thread | None = None
+        self.segments_added = 0
+        self.commands_added = 0
+        self.growths = 0
+        self.errors: list[str] = []
+
+    def arrived(self, slot: int, joints: np.ndarray) -> None:
+        self._arrived[slot] = np.array(joints, dtype=np.float64)
+
+    def ticked(self, slot: int, on_time: bool) -> None:
+        """Slot ``slot`` was ticked: its command extends the current run, or a miss ends it."""
+        joints = self._arrived.pop(slot, None)
+        if on_time and joints is not None:
+            self._run.append(joints)
+        else:
+            self._end_run()
+
+    def _end_run(self) -> None:
+        if len(self._run) >= self._min_run:
+            self._runs.append(np.vstack(self._run))
+        self._run = []
+
+    def session_ended(self, forecaster) -> None:
+        """Hand the session's runs to the background thread (started if none runs)."""
+        self._end_run()
+        self._arrived.clear()
+        runs, self._runs = self._runs, []
+        if not runs:
+            return
+        with self._lock:
+            self._pending += runs
+            if self._worker is None or not self._worker.is_alive():
+                self._worker = threading.Thread(target=self._grow, args=(forecaster,),
+                                                name="foreco-index", daemon=True)
+                self._worker.start()
+
+    def _grow(self, forecaster) -> None:
+        import copy
+
+        while True:
+            with self._lock:
+                runs, self._pending = self._pending, []
+                base = self._grown if self._grown is not None else forecaster
+            if not runs:
+                return
+            try:
+                grown = copy.deepcopy(base).extend(runs)
+                warm_plans(grown)
+            except Exception as exc:  # noqa: BLE001 - the agent keeps its current index
+                self.errors.append(f"{type(exc).__name__}: {exc}")
+                continue
+            with self._lock:
+                self._grown = grown
+                self.growths += 1
+                self.segments_added += len(runs)
+                self.commands_added += sum(len(r) for r in runs)
+
+    def take(self):
+        """The grown forecaster if one is ready (then forgotten here), else None."""
+        with self._lock:
+            grown, self._grown = self._grown, None
+        return grown
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the background growth (tests, shutdown); True if none is running."""
+        worker = self._worker
+        if worker is not None:
+            worker.join(timeout_s)
+        return worker is None or not worker.is_alive()
+
+    def record(self, forecaster) -> dict:
+        """The summary's ``index``."""
+        return {"grow": True, "growths": self.growths, "segments_added": self.segments_added,
+                "commands_added": self.commands_added,
+                "windows_in_use": int(len(forecaster.last_)),
+                "pending": self._grown is not None or bool(self._pending)
+                or (self._worker is not None and self._worker.is_alive()),
+                "errors": list(self.errors)}

@@ -145,6 +145,13 @@ class AgentConfig:
         numba, rospy, zenoh: 10^5 objects) in the middle of a tick. A full collection of an
         unfrozen heap measured 13 to 90 ms here, longer than a period. It affects the whole
         process, so it is off for an embedded agent and on in ``foreco agent``.
+    grow_index : bool
+        After each session, add the commands it received on time (their unbroken runs of at
+        least R + 2) to the forecaster's index, so the next session matches against this
+        operator's latest repetitions (a forecaster with ``extend``: MotionMatch; its
+        ``recent`` keeps only the newest segments). The copy is grown in a background thread
+        while no session runs and used from the next session on; the model file is not
+        changed. The summary's ``index`` says what was added.
     """
 
     transport: Any = "udp"
@@ -170,6 +177,7 @@ class AgentConfig:
     clock_offset_ns: int = 0
     telemetry_interval_s: float = 1.0
     freeze_gc: bool = False
+    grow_index: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "transport", _transport_config(self.transport))
@@ -191,6 +199,10 @@ class AgentConfig:
                 or not (np.isfinite(self.limits_tolerance) and self.limits_tolerance >= 0):
             raise ConfigError(f"'agent.limits_tolerance' must be a number >= 0 (rad), got "
                               f"{self.limits_tolerance!r}")
+        for name in ("exit_on_idle", "freeze_gc", "grow_index"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"'agent.{name}' must be true or false, got "
+                                  f"{getattr(self, name)!r}")
         if self.limits is not None and not isinstance(self.limits, dict):
             raise ConfigError(f"'agent.limits' must be a table of lower, upper, velocity and "
                               f"acceleration, got {self.limits!r}")
@@ -349,6 +361,11 @@ def prepare_agent(config: AgentConfig) -> AgentSetup:
     else:
         forecaster = _hold(config.joint_count)
         period = DEFAULT_PERIOD_S if config.period_s is None else config.period_s
+    if config.grow_index and not callable(getattr(forecaster, "extend", None)):
+        raise ConfigError(f"'agent.grow_index' is true but the model "
+                          f"({type(forecaster).__name__}"
+                          + (f", {config.model_file!r}" if config.model_file else ", no model_file")
+                          + ") has no growing index: train a MotionMatch model")
     if period != config.period_s:
         config = dataclasses.replace(config, period_s=period)
     robot = _limits_robot(config)
