@@ -556,7 +556,8 @@ def _agent(args: argparse.Namespace) -> int:
         deadline_s=args.deadline_s, model_file=args.model_file, key_file=args.key_file,
         robot_key_file=args.robot_key_file, policy=policy, log_file=args.log_file,
         summary_file=args.summary_file, idle_timeout_s=args.idle_timeout,
-        exit_on_idle=True if args.exit_on_idle else None, freeze_gc=True)
+        exit_on_idle=True if args.exit_on_idle else None, freeze_gc=True,
+        grow_index=True if args.grow_index else None)
     agent = Agent(config)
     _on_signals(agent.stop)
     if not agent.wait_ready(args.ready_timeout):  # pub/sub: the robot's subscriber
@@ -920,6 +921,9 @@ def build_parser() -> argparse.ArgumentParser:
     agt.add_argument("--summary-file", help="telemetry summary (JSON, written at exit)")
     agt.add_argument("--idle-timeout", type=float, help="end the session after this silence [s]")
     agt.add_argument("--exit-on-idle", action="store_true", help="exit when the session ends")
+    agt.add_argument("--grow-index", action="store_true",
+                     help="MotionMatch model: add each session's on-time commands to its index "
+                          "for the next session (docs/runtime.md)")
     agt.add_argument("--duration", type=float, help="exit after this many seconds")
     agt.add_argument("--ready-timeout", type=float, default=2.0,
                      help="zenoh/ros1: wait this long for the robot's subscriber at start (2)")

@@ -12,6 +12,7 @@ from foreco.forecast import VAR, MotionMatch
 from foreco.runtime.agent import Agent, IndexGrowth
 from foreco.runtime.agent_config import AgentConfig
 from foreco.runtime.wire import Command
+from tests.conftest import smooth_stream
 from tests.forecast.test_motion_match import pick_and_place
 
 PERIOD = 0.02
@@ -115,3 +116,12 @@ def test_grow_index_needs_a_growing_model_and_a_bool(tmp_path):
                           limits_robot="", grow_index=True))
     with pytest.raises(ConfigError, match="'agent.grow_index' must be true or false, got 'yes'"):
         AgentConfig(grow_index="yes")
+
+
+def test_cli_grow_index_with_a_var_model_fails_before_any_work(tmp_path, capsys):
+    from foreco.cli import main
+
+    var_file = tmp_path / "var.npz"
+    VAR(lags=2).fit(Trajectory(smooth_stream(300), PERIOD)).save(var_file)   # 6 joints
+    assert main(["agent", "--model-file", str(var_file), "--grow-index"]) == 2
+    assert "'agent.grow_index' is true but the model (VAR" in capsys.readouterr().err
