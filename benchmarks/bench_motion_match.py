@@ -11,11 +11,16 @@ motion repeated in 50 segments (tests/forecast/test_motion_match.py's generator)
    over ``--calls`` calls.
 2. Batch: ``Variant(model).simulate(q, delays, deadline, period)`` (the sweep's call) on a stream
    of ``--commands`` commands (the test episodes, repeated) with ``--miss`` of them missed in
-   bursts of ``--burst``; best of ``--repeats``; command-steps/s counts every command.
+   bursts of ``--burst``; best of ``--repeats``; command-steps/s counts every command. With the
+   numba query engine that call (``engine="auto"``) runs the compiled policy kernel
+   (:mod:`foreco.recovery.policy_kernel`, which plans each burst compiled); the same stream
+   through the Python :class:`~foreco.recovery.stream.RecoveryStream` (``engine="python"``,
+   what the scipy query engine always takes) is timed beside it.
 
 Agreement (exit 1 on failure): the batch form's executed stream equals the step-wise reference
 (each burst executes MotionMatch's plan made at its first miss) bit for bit, for every query
-engine run. Also timed: one plan of a burst (what the agent computes at a burst's first miss).
+engine run, and the kernel's equals the stream's (executed, status and counters). Also timed:
+one plan of a burst (what the agent computes at a burst's first miss).
 
 Run: ``python benchmarks/bench_motion_match.py [--data synthetic]``.
 """
@@ -55,6 +60,8 @@ def main() -> None:
     import foreco
     from foreco.experiments.variants import Variant
     from foreco.forecast import VAR, Hold, MotionMatch
+    from foreco.recovery import RecoveryPolicy, simulate_detailed
+    from foreco.recovery.policy_kernel import kernel_refusal
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", choices=("piper", "synthetic"), default="piper")
@@ -129,11 +136,27 @@ def main() -> None:
         variant = Variant(mm)
         variant.simulate(q[:200], delays[:200], period, period)  # warm up
         t = best_of(lambda: variant.simulate(q, delays, period, period), args.repeats)
-        rows.append((f"batch simulate: MotionMatch ({engine} query)",
+        path = "policy kernel" if kernel_refusal(mm, RecoveryPolicy()) is None else "stream"
+        rows.append((f"batch simulate: MotionMatch ({engine} query, {path})",
                      f"{n / t / 1e6:.3f} M cmd/s", f"{t * 1e3:.1f} ms",
                      f"best of {args.repeats}; {t / missed.sum() * 1e6:.1f} us per miss; "
                      f"VAR / MotionMatch {base_rate / (n / t):.1f}x"))
-        batch = variant.simulate(q, delays, period, period).executed
+        result = variant.simulate(q, delays, period, period)
+        batch = result.executed
+        if path != "stream":   # the same stream through the Python RecoveryStream
+            def on_stream():
+                return simulate_detailed(q, delays, mm, period, period_s=period, engine="python")
+
+            t_stream = best_of(on_stream, args.repeats)
+            rows.append((f"batch simulate: MotionMatch ({engine} query, stream)",
+                         f"{n / t_stream / 1e6:.3f} M cmd/s", f"{t_stream * 1e3:.1f} ms",
+                         f"best of {args.repeats}; kernel / stream {t_stream / t:.1f}x"))
+            stream = on_stream()
+            check(np.array_equal(batch, stream.executed)
+                  and np.array_equal(result.status, stream.status)
+                  and result.counters == stream.counters,
+                  f"MotionMatch ({engine}): policy kernel == RecoveryStream bit for bit "
+                  f"(executed, status, counters)")
         # the step-wise reference: each burst executes the plan made at its first miss
         one = q.copy()
         for i in np.flatnonzero(missed):

@@ -1,5 +1,5 @@
 """Long outages on the real Piper recording: Hold, VAR and MotionMatch under their calibrated
-policies, over controlled bursts of 25, 50 and 100 missed commands (1.7 to 6.7 s at 15 fps).
+policies, over controlled bursts of 5, 25, 50 and 100 missed commands (0.3 to 6.7 s at 15 fps).
 
 Protocol (seed ``--seed``, default 0)
 -------------------------------------
@@ -8,15 +8,19 @@ Protocol (seed ``--seed``, default 0)
   policies (:func:`foreco.recovery.calibrate.calibrate`, ``horizon_s`` = ``--horizon-s``,
   default 7 s: after that long without a command the arm is STOPPED; the joint limits are the
   Piper's URDF widened to the validation data), the last 20 % are the test.
-* Candidates calibrated: VAR(5), and MotionMatch(lags=5) with k in (8, 16, 32, 64);
-  :func:`~foreco.recovery.calibrate.calibrate_among` keeps the one with the lowest mean error
-  ratio to Hold on the validation data (the test data are not looked at). "VAR+auto" and
-  "MotionMatch+auto" are also reported on their own (MotionMatch with the k the validation
-  chose among its four). Then every model is fitted again, same parameters, on train +
-  validation, and runs the policy calibrated before: the operator's motion drifts over the
-  session (MotionMatch indexing episodes 0-32 forecasts episodes 44-54 no better than Hold at
-  50 misses, indexing 0-43 it is 1.4x better; docs/long_outages.md), so the test episodes are
-  matched against the most recent ones, as a deployed index would be.
+* Models and policies, all chosen on the validation episodes (the test is not looked at):
+  VAR(5)+auto; MotionMatch+auto with **the fit's index** (k among 8, 16, 32, 64,
+  :func:`~foreco.recovery.calibrate.calibrate_among`); and MotionMatch+auto with **a growing
+  index**: every (k, recent, lead) of GROWING_KS x RECENTS x LEADS calibrated with
+  ``grow=True`` (validation episode i planned with episodes 0 .. i - 1 added to the index), the
+  lowest mean error ratio to Hold kept (every candidate's score is in the JSON). "auto (chosen)"
+  is the lowest score of the three.
+* Then every model is fitted again, same parameters, on train + validation, and runs the policy
+  calibrated before (the operator's motion drifts over the session, so the test is matched
+  against the most recent episodes). With the growing index, test episode i is forecast by that
+  model extended with test episodes 0 .. i - 1 (``MotionMatch.extend``), as ``agent.grow_index``
+  does session by session; the earlier test episodes are added whole (as an agent receives them
+  over a clean link; a burst's few missing commands would split one into two runs).
 * ``--bursts`` bursts per length at random starts inside the test episodes (wholly inside one,
   after at least 15 commands of it). Each burst is one simulation of its episode with exactly
   those slots lost (:func:`foreco.recovery.simulate_detailed`, the policy on). Reported: RMSE
@@ -25,8 +29,8 @@ Protocol (seed ``--seed``, default 0)
   outside the burst's on-time commands whose executed command the policy's limits would have
   changed (``LimitClamp.allows``), which must be 0.
 * Bounds (what limits any forecaster; not policies): **best past repetition**, an oracle that
-  knows which train + validation window's future (aligned to the pose, as MotionMatch aligns it) comes
-  closest to this burst; **path, not timing**, an oracle that knows the burst's own path
+  knows which window's future, of the episodes the growing index has seen, comes closest to
+  this burst (aligned to the pose, as MotionMatch aligns it); **path, not timing**, an oracle that knows the burst's own path
   (every pose the operator passes, and where the burst ends) but not the timing along it: it
   moves along that path at constant speed in joint space.
 
@@ -35,7 +39,7 @@ configuration, seed and foreco version) and ``long_outage_piper.png`` (one 100-c
 the operator, Hold, VAR+auto, and MotionMatch's plan with its +-1 sd band and what its policy
 executed). The markdown tables go to stdout.
 
-Run: ``PYTHONPATH=src python benchmarks/long_outages.py`` (about 5 min on one core).
+Run: ``PYTHONPATH=src python benchmarks/long_outages.py`` (about 6 min on one core).
 """
 
 from __future__ import annotations
@@ -50,7 +54,7 @@ import numpy as np
 
 PIPER = (Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
          / "piper-leader-follower" / "dataset")
-LENGTHS = (25, 50, 100)
+LENGTHS = (5, 25, 50, 100)
 KS = (8, 16, 32, 64)
 #: MotionMatch's ``recent`` candidates with the growing index (None: every episode seen)
 RECENTS = (None, 8, 16)
@@ -82,7 +86,12 @@ def calibrated(train: list, validation: list, test: list, horizon_s: float, robo
     growing = {f"MotionMatch(k={k}, recent={r}, lead={a})":
                MotionMatch(lags=5, k=k, recent=r, lead=a).fit(train)
                for k in GROWING_KS for r in RECENTS for a in LEADS}
-    grow_name, grow_policy = calibrate_among(growing, validation, grow=True, **options)
+    # calibrate_among's choice, each candidate's score kept for the record
+    grow_policies = {name: calibrate(m, validation, grow=True, **options)
+                     for name, m in growing.items()}
+    candidates = {name: p.calibration.score for name, p in grow_policies.items()}
+    grow_name = min(candidates, key=candidates.get)
+    grow_policy = grow_policies[grow_name]
     scores = {"VAR(5)": var_policy.calibration.score, fixed_name: fixed_policy.calibration.score,
               grow_name + " growing": grow_policy.calibration.score}
     recent = train + validation
@@ -98,7 +107,7 @@ def calibrated(train: list, validation: list, test: list, horizon_s: float, robo
     out["auto (chosen)"] = out[{"VAR(5)": "VAR+auto", fixed_name: "MotionMatch+auto (fit's index)"}
                                .get(pick, "MotionMatch+auto (growing index)")]
     return {"models": out, "mm_name": grow_name, "fixed_name": fixed_name, "pick": pick,
-            "scores": scores}
+            "scores": scores, "growing_candidates": candidates}
 
 
 def model_for(model, episode: int):
@@ -221,6 +230,8 @@ def main() -> None:
           f"foreco {foreco.__version__}")
     print(f"validation scores (mean error ratio to Hold, lower is better): {setup['scores']}; "
           f"chosen: {setup['pick']}")
+    print("growing-index candidates: " + ", ".join(
+        f"{n} {v:.3f}" for n, v in sorted(setup["growing_candidates"].items(), key=lambda x: x[1])))
     for name in ("VAR+auto", "MotionMatch+auto (fit's index)", GROWING):
         print(f"  {name}: {models[name][1].calibration.note}")
     rng = np.random.default_rng(args.seed)
@@ -269,6 +280,7 @@ def main() -> None:
     record = {"foreco": foreco.__version__, "seed": args.seed, "bursts": args.bursts,
               "horizon_s": args.horizon_s, "split": [len(train), len(validation), len(test)],
               "scores": setup["scores"], "chosen": setup["pick"],
+              "growing_candidates": setup["growing_candidates"],
               "notes": {n: models[n][1].calibration.note
                         for n in ("VAR+auto", "MotionMatch+auto (fit's index)", GROWING)},
               "figure_burst": {"test_segment": examples[100][0], "start": examples[100][1]},

@@ -347,15 +347,16 @@ def test_saved_model_keeps_recent_and_extends_after_load(tmp_path):
 
 
 @pytest.mark.skipif("numba" not in ENGINES, reason="numba is not installed")
-def test_compiled_plan_equals_the_numpy_form_bit_for_bit():
+@pytest.mark.parametrize("lead", [0, 3])
+def test_compiled_plan_equals_the_numpy_form_bit_for_bit(lead):
     segments = pick_and_place(6, seed=17)
-    model = MotionMatch(k=8).fit(segments[:5])
+    model = MotionMatch(k=8, lead=lead).fit(segments[:5])
     model.query_engine = "numba"
     numpy_form = _indexing(model, model.indexed_segments())
     numpy_form._plan_arrays = lambda: None        # the numpy arithmetic, same search
     for start in (10, 70, 150, len(segments[5]) - 3):
         window = segments[5][start - 5:start]
-        for steps in (1, 40, 300):             # 300: past every neighbour's segment end
+        for steps in (1, 2, 3, 4, 40, 300):    # 300: past every neighbour's segment end
             got, want = model._plan(window, steps), numpy_form._plan(window, steps)
             np.testing.assert_array_equal(got[0], want[0])
             np.testing.assert_array_equal(got[1], want[1])

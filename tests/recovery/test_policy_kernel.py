@@ -8,6 +8,7 @@ kernel's source run as plain Python (:func:`policy_recovery` with ``engine="pyth
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from functools import lru_cache
@@ -334,3 +335,225 @@ def test_far_from_a_limit_the_brake_speed_exceeds_the_speed_limit(vmax, accelera
     step = np.array([acceleration * period * period])
     assert brake_speed(room, step, period)[0] > vmax
     assert brake_speed(far, step, period)[0] > vmax
+
+
+# -- planning forecasters (MotionMatch) and fade.spread_limit -----------------------------------
+def _pick_and_place(n: int, seed: int) -> list[np.ndarray]:
+    from ..forecast.test_motion_match import pick_and_place
+
+    return pick_and_place(n, seed=seed)
+
+
+@lru_cache(maxsize=None)
+def motion_match(query_engine: str = "auto", lead: int = 0):
+    """MotionMatch(k=8) on 8 repetitions of a 3-joint pick and place (~250 commands each);
+    with ``lead``, its first misses a VAR's chain."""
+    from foreco.forecast import MotionMatch
+
+    forecaster = MotionMatch(k=8, lead=lead).fit(_pick_and_place(8, seed=6))
+    forecaster.query_engine = query_engine
+    return forecaster
+
+
+#: the same task, repeated twice, not in the training data (491 commands)
+MOTION = np.vstack(_pick_and_place(10, seed=6)[8:])
+#: 3-joint limits: inside (velocity and acceleration bind), and tighter than the motion
+MOTION_LIMITS = [JointLimits((-1.0,) * 3, (1.0,) * 3, 1.5, 8.0),
+                 JointLimits((-0.5,) * 3, (0.7,) * 3, 0.6, 3.0)]
+
+
+def plan_window_spreads(forecaster, q: np.ndarray, steps: int) -> np.ndarray:
+    """The largest-joint spread of plans made along ``q`` (rows: origins, columns: steps)."""
+    return np.array([np.max(forecaster.plan_with_spread(q[:o], steps)[1], axis=1)
+                     for o in range(10, len(q), 25)])
+
+
+motion_fades = st.one_of(st.none(), st.builds(
+    lambda after, extra_hold, extra_stop, factor, guard, coast, window, spread: Fade(
+        after=after, hold_after=max(after + extra_hold, 1),
+        stop_after=max(after + extra_hold, 1) + extra_stop, factor=factor,
+        guard_acceleration=guard, coast=coast, guard_window=window, spread_limit=spread),
+    after=st.integers(0, 40), extra_hold=st.integers(0, 30), extra_stop=st.integers(0, 20),
+    factor=st.sampled_from([0.0, 0.5, 0.9]), guard=st.sampled_from([2.0, 20.0, 1e3]),
+    coast=st.booleans(), window=st.booleans(),
+    # the plans' widest spread: ~0.003 at the first step, 0.006 to 0.05 after 20 (median 0.013)
+    spread=st.sampled_from([None, 0.003, 0.006, 0.013, 0.05])))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), fade=motion_fades,
+       limits=st.one_of(st.none(), st.sampled_from(MOTION_LIMITS)),
+       stabilise=st.one_of(st.none(), st.just(Stabilise(0.9))),
+       p_loss=st.sampled_from([0.05, 0.2, 0.4]), longest=st.sampled_from([3, 30, 90]),
+       gap=st.integers(1, 4), head=st.integers(0, 8), lead=st.sampled_from([0, 0, 1, 4]))
+def test_a_planning_forecaster_in_the_kernel_equals_the_stream(seed, fade, limits, stabilise,
+                                                               p_loss, longest, gap, head,
+                                                               lead):
+    """MotionMatch's plans under random switches and delays, with a burst of ``head`` misses
+    from slot 0 (fewer than R commands before it for ``head`` < 5: planned mid-burst)."""
+    rng = np.random.default_rng(seed)
+    delays = lossy_delays(rng, len(MOTION), PERIOD, p_loss, bursts=3, longest=longest, gap=gap)
+    delays[:head] = np.inf
+    policy = RecoveryPolicy(fade=fade, limits=limits, stabilise=stabilise)
+    run_three(MOTION, delays, motion_match(lead=lead), PERIOD, policy)
+
+
+@pytest.mark.parametrize("policy", [
+    RecoveryPolicy(), RecoveryPolicy(limits=MOTION_LIMITS[0]),
+    RecoveryPolicy(fade=Fade(after=300, hold_after=350, stop_after=400, factor=0.9,
+                             guard_acceleration=1e3), limits=MOTION_LIMITS[1])],
+    ids=["plain", "limits", "fade+tight-limits"])
+def test_a_burst_longer_than_the_plan_is_planned_again(policy):
+    """Without fade a plan is PLAN_STEPS (256) long: a 300-miss burst plans again from the
+    window at its 257th miss; a burst from slot 0 plans once R slots have passed."""
+    from foreco.recovery.stream import PLAN_STEPS
+
+    q = np.vstack(_pick_and_place(12, seed=7)[9:])
+    delays = np.zeros(len(q))
+    delays[:3] = np.inf            # before R = 5 commands: hold, no plan
+    delays[7:12] = np.inf          # a burst right after R: planned from the start pose rows
+    delays[100:400] = np.inf
+    forecaster = motion_match()
+    stream = run_three(q, delays, forecaster, PERIOD, policy)
+    assert stream.counters.longest_burst == 300
+    assert np.all(stream.status[:3] == Status.HOLD)
+    if policy.is_plain:   # the history is what was executed: the plans by hand
+        replan = 100 + PLAN_STEPS
+        first = forecaster._plan(stream.executed[95:100], PLAN_STEPS)[0]
+        again = forecaster._plan(stream.executed[replan - 5:replan], PLAN_STEPS)[0]
+        np.testing.assert_array_equal(stream.executed[100:replan], first)
+        np.testing.assert_array_equal(stream.executed[replan:400], again[:400 - replan])
+        assert not np.array_equal(again[0], first[-1])
+
+
+def test_a_spread_limit_starts_fade_earlier_in_the_kernel():
+    """MotionMatch's plan spread and VAR's chain spread move fade's start; the kernel moves it
+    where the stream does (and the runs without the limit differ)."""
+    forecaster = motion_match()
+    widest = plan_window_spreads(forecaster, MOTION, 60)
+    limit = float(np.median(widest[:, 20]))
+    rng = np.random.default_rng(3)
+    delays = lossy_delays(rng, len(MOTION), PERIOD, 0.1, bursts=4, longest=60, gap=3)
+    for coast in (False, True):
+        fade = Fade(after=45, hold_after=55, stop_after=60, factor=0.5, coast=coast,
+                    guard_acceleration=1e3)
+        for limits in (None, MOTION_LIMITS[0]):
+            without = run_three(MOTION, delays, forecaster, PERIOD,
+                                RecoveryPolicy(fade=fade, limits=limits))
+            limited = run_three(MOTION, delays, forecaster, PERIOD, RecoveryPolicy(
+                fade=dataclasses.replace(fade, spread_limit=limit), limits=limits))
+            assert not np.array_equal(without.executed, limited.executed)
+    # a burst from slot R = 5 exactly: its first miss plans (and reads the spread) at once
+    early = np.zeros(len(MOTION))
+    early[:2] = np.inf
+    early[5:45] = np.inf
+    fade = Fade(after=45, hold_after=55, stop_after=60, factor=0.0, guard_acceleration=1e3)
+    without = run_three(MOTION, early, forecaster, PERIOD, RecoveryPolicy(fade=fade))
+    limited = run_three(MOTION, early, forecaster, PERIOD, RecoveryPolicy(
+        fade=dataclasses.replace(fade, spread_limit=float(np.min(widest)))))
+    assert not np.array_equal(without.executed[5:45], limited.executed[5:45])
+    var = model("var", 5)
+    q = streams("inside", 400, 3)
+    wide = np.max(var.chain_spread(60), axis=1)
+    delays = lossy_delays(np.random.default_rng(5), len(q), PERIOD, 0.1, bursts=4, longest=60,
+                          gap=3)
+    fade = Fade(after=30, hold_after=50, stop_after=60, factor=0.8, coast=True)
+    for limit in (float(wide[0]) * 0.5, float(wide[6]) * 0.999, float(wide[-1]) * 2.0):
+        for limits in (None, JointLimits.from_robot("niryo_one", acceleration=5.0)):
+            run_three(q, delays, var, PERIOD, RecoveryPolicy(
+                fade=dataclasses.replace(fade, spread_limit=limit), limits=limits))
+    # VAR's spread limit is the fade start at the depth where it is passed
+    at_six = run_three(q, delays, var, PERIOD, RecoveryPolicy(
+        fade=dataclasses.replace(fade, spread_limit=float(wide[6]) * 0.999)))
+    after_six = run_three(q, delays, var, PERIOD, RecoveryPolicy(
+        fade=dataclasses.replace(fade, after=6)))
+    np.testing.assert_array_equal(at_six.executed, after_six.executed)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), fade=fades,
+       limits=st.one_of(st.none(), st.just(JointLimits.from_robot("niryo_one",
+                                                                    acceleration=5.0))),
+       lags=st.integers(1, 8), quantile=st.sampled_from([0, 3, 10, 40]),
+       longest=st.sampled_from([3, 15, 70]))
+def test_a_var_spread_limit_in_the_kernel_equals_the_stream(seed, fade, limits, lags,
+                                                            quantile, longest):
+    if fade is None:
+        fade = Fade()
+    var = model("var", lags)
+    wide = np.max(var.chain_spread(fade.stop_after), axis=1)
+    limit = float(wide[min(quantile, len(wide) - 1)]) * 0.999
+    rng = np.random.default_rng(seed)
+    q = streams("beyond", 300, seed % 5)
+    delays = lossy_delays(rng, len(q), PERIOD, 0.2, bursts=3, longest=longest, gap=2)
+    run_three(q, delays, var, PERIOD, RecoveryPolicy(
+        fade=dataclasses.replace(fade, spread_limit=limit), limits=limits))
+
+
+def test_calibrated_motion_match_policies_run_in_the_kernel():
+    from foreco.data import Trajectory
+    from foreco.recovery.calibrate import calibrate
+
+    forecaster = motion_match()
+    validation = [Trajectory(s, PERIOD) for s in _pick_and_place(12, seed=8)[8:]]
+    free = JointLimits((-10.0,) * 3, (10.0,) * 3, (5.0,) * 3, (50.0,) * 3)
+    policies = [calibrate(forecaster, validation, limits=None, robot=free, horizon_s=1.0),
+                calibrate(forecaster, validation, limits=MOTION_LIMITS[0], horizon_s=1.0)]
+    widest = plan_window_spreads(forecaster, MOTION, policies[0].fade.stop_after)
+    policies.append(dataclasses.replace(policies[1], fade=dataclasses.replace(
+        policies[1].fade, spread_limit=float(np.median(widest[:, 10])))))
+    rng = np.random.default_rng(9)
+    for policy in policies:
+        assert policy.label() == "auto" and kernel_refusal(forecaster, policy) is None
+        for p_loss, longest in ((0.2, 70), (0.6, 10)):
+            run_three(MOTION, lossy_delays(rng, len(MOTION), PERIOD, p_loss, 4, longest, 2),
+                      forecaster, PERIOD, policy)
+
+
+@needs_numba
+def test_auto_runs_the_kernel_for_a_planning_forecaster(spy):
+    forecaster = motion_match()
+    delays = np.where(np.arange(len(MOTION)) % 40 < 12, np.inf, 0.0)
+    policy = RecoveryPolicy(fade=Fade(after=8, spread_limit=0.01), limits=MOTION_LIMITS[0])
+    auto = simulate_detailed(MOTION, delays, forecaster, PERIOD, policy=policy, period_s=PERIOD)
+    assert len(spy) == 1
+    # the paper's rule, without a period (the kernel does not read it then)
+    plain = simulate_detailed(MOTION, delays, forecaster, PERIOD)
+    assert len(spy) == 2
+    python = simulate_detailed(MOTION, delays, forecaster, PERIOD, policy=policy,
+                               period_s=PERIOD, engine="python")
+    assert len(spy) == 2
+    assert np.array_equal(auto.executed, python.executed) and auto.counters == python.counters
+    plain_stream = simulate_detailed(MOTION, delays, forecaster, PERIOD, engine="python")
+    assert np.array_equal(plain.executed, plain_stream.executed)
+    # the scipy query engine plans in Python: auto takes the stream
+    scipy = simulate_detailed(MOTION, delays, motion_match("scipy"), PERIOD, policy=policy,
+                              period_s=PERIOD)
+    assert len(spy) == 2 and scipy.counters.forecast > 0
+
+
+def test_a_motion_match_without_a_compiled_plan_is_refused_with_its_reason():
+    policy = RecoveryPolicy(fade=Fade())
+    reason = kernel_refusal(motion_match("scipy"), policy)
+    assert reason is not None and "plans each burst in Python" in reason and "scipy" in reason
+    with pytest.raises(ConfigError, match="scipy"):
+        policy_recovery(MOTION, np.zeros(len(MOTION), bool), MOTION[0], motion_match("scipy"),
+                        policy, PERIOD)
+    if HAVE_NUMBA:
+        assert kernel_refusal(motion_match(), policy) is None
+        with pytest.raises(ConfigError, match="'engine' is 'numba'.*scipy"):
+            simulate_detailed(MOTION, np.zeros(len(MOTION)), motion_match("scipy"), PERIOD,
+                              policy=policy, period_s=PERIOD, engine="numba")
+
+
+def test_the_fast_tick_still_refuses_plans_and_spread_limits():
+    """The agent's one-slot step (fast_tick) plans nothing: it leaves both to the stream."""
+    from foreco.recovery import RecoveryCore
+    from foreco.recovery.fast_tick import fast_refusal
+
+    assert "plans" in fast_refusal(motion_match(), RecoveryPolicy())
+    policy = RecoveryPolicy(fade=Fade(spread_limit=0.01))
+    assert "spread_limit" in fast_refusal(model("var", 3), policy)
+    assert fast_refusal(model("var", 3), RecoveryPolicy(fade=Fade())) is None
+    core = RecoveryCore(motion_match(), PERIOD, initial=MOTION[0], policy=policy)
+    assert core.engine == "stream"

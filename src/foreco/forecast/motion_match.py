@@ -320,9 +320,17 @@ class MotionMatch(Forecaster):
             return None
         if self._follow_arrays is None:
             inverse, lags, k, eps, keys, _moves, *nodes = flat
+            d = self.n_features_
+            if self.lead:
+                weights_t, intercept = self._lead_form
+                lead_spread = (np.zeros((0, d)) if self._lead_spread is None
+                               else np.ascontiguousarray(self._lead_spread))
+            else:
+                weights_t, intercept, lead_spread = np.zeros((1, d)), np.zeros(d), np.zeros((0, d))
             self._follow_arrays = (inverse, lags, k, eps, keys, *nodes,
                                    np.ascontiguousarray(self._tree.indices, dtype=np.int64),
-                                   self.last_, self.stop_, self.commands_)
+                                   self.last_, self.stop_, self.commands_, int(self.lead),
+                                   weights_t, intercept, lead_spread)
         return self._follow_arrays
 
     # -- forecast -----------------------------------------------------------------------------
@@ -374,6 +382,11 @@ class MotionMatch(Forecaster):
     def _plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The followed neighbours' futures (the module notes) and their weighted spread,
         after the lead VAR's chain for the first ``lead`` misses."""
+        arrays = self._plan_arrays()
+        if arrays is not None:     # compiled: the search, the futures and the lead in one call
+            plan, spread = np.empty((steps, window.shape[1])), np.empty((steps, window.shape[1]))
+            _numba_follow()(np.ascontiguousarray(window)[None], *arrays, plan, spread)
+            return plan, spread
         plan, spread = self._follow_plan(window, steps)
         if not self.lead:
             return plan, spread
@@ -381,12 +394,8 @@ class MotionMatch(Forecaster):
                              self._lead_spread)
 
     def _follow_plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """The neighbours followed from the first miss (the plan for ``lead = 0``)."""
-        arrays = self._plan_arrays()
-        if arrays is not None:     # compiled: the search and the futures in one call
-            plan, spread = np.empty((steps, window.shape[1])), np.empty((steps, window.shape[1]))
-            _numba_follow()(np.ascontiguousarray(window)[None], *arrays, plan, spread)
-            return plan, spread
+        """The neighbours followed from the first miss, numpy form (the plan for
+        ``lead = 0``)."""
         weight, index = self._nearest(window[None])
         last, stop = self.last_[index[0]], self.stop_[index[0]]
         rows = np.minimum(last[:, None] + np.arange(1, steps + 1), stop[:, None] - 1)
@@ -582,14 +591,19 @@ def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  #
 
 
 def _follow(windows, inverse, lags, k, eps, keys, dims, splits, lesser, greater,  # noqa: ANN001
-            start, end, order, last, stop, commands, plan, spread):
+            start, end, order, last, stop, commands, lead, lead_weights_t, lead_intercept,
+            lead_spread, plan, spread):
     """Compiled plan of ``windows[0]`` (numba source; the module notes, "Plan").
 
     The k nearest keys (:func:`_nearest_rows`, leaf order; ``order`` maps them to window
     numbers), their inverse-distance weights, then per step h = 1 .. len(plan) the weighted
     move of each neighbour's own future ``commands[min(last + h, stop - 1)] - commands[last]``
     added to the window's last pose, and the weighted standard deviation of those moves into
-    ``spread``. The same operations in the same order as the numpy form of ``_plan``.
+    ``spread``. With ``lead`` > 0 the first ``lead`` steps are then the linear chain
+    (``lead_weights_t``, ``lead_intercept``) and the rest continue from it
+    (:func:`lead_handover`; ``lead_spread`` (lead, d) its spread, (0, d): keep the plan's).
+    The same operations in the same order as the numpy form of ``_plan``; a row's value does
+    not depend on how many rows are made.
     """
     d = windows.shape[2]
     dist = np.empty((1, k))
@@ -603,24 +617,72 @@ def _follow(windows, inverse, lags, k, eps, keys, dims, splits, lesser, greater,
         total += weight[m]
     for m in range(k):
         weight[m] = weight[m] / total
-    rows = np.empty(k, dtype=np.int64)
-    move = np.empty(k)
-    for h in range(plan.shape[0]):
-        for m in range(k):
-            w = order[which[0, m]]
-            rows[m] = min(last[w] + h + 1, stop[w] - 1)
+    # each neighbour's last row, segment end and pose, once; then per step its row's joints
+    # read contiguously. Each (step, joint) sum still runs over the neighbours in order, as
+    # the numpy form's cumsum does (the same bits).
+    first = np.empty(k, dtype=np.int64)
+    final = np.empty(k, dtype=np.int64)
+    base = np.empty((k, d))
+    for m in range(k):
+        w = order[which[0, m]]
+        first[m], final[m] = last[w], stop[w] - 1
         for j in range(d):
-            mean = 0.0
-            for m in range(k):
-                w = order[which[0, m]]
-                move[m] = commands[rows[m], j] - commands[last[w], j]
-                mean += weight[m] * move[m]
-            var = 0.0
-            for m in range(k):
-                dev = move[m] - mean
-                var += weight[m] * dev * dev
-            plan[h, j] = windows[0, lags - 1, j] + mean
-            spread[h, j] = np.sqrt(var)
+            base[m, j] = commands[last[w], j]
+    move = np.empty((k, d))
+    mean = np.empty(d)
+    var = np.empty(d)
+    for h in range(plan.shape[0]):
+        for j in range(d):
+            mean[j] = 0.0
+            var[j] = 0.0
+        for m in range(k):
+            row = min(first[m] + h + 1, final[m])
+            for j in range(d):
+                move[m, j] = commands[row, j] - base[m, j]
+                mean[j] += weight[m] * move[m, j]
+        for m in range(k):
+            for j in range(d):
+                dev = move[m, j] - mean[j]
+                var[j] += weight[m] * dev * dev
+        for j in range(d):
+            plan[h, j] = windows[0, lags - 1, j] + mean[j]
+            spread[h, j] = np.sqrt(var[j])
+    if lead > 0:
+        _hand_over(windows, lags, lead, lead_weights_t, lead_intercept, lead_spread, plan,
+                   spread)
+
+
+def _hand_over(windows, lags, lead, weights_t, intercept, lead_spread, plan,  # noqa: ANN001
+               spread):
+    """:func:`lead_handover` in place (numba source, the same operations in the same order):
+    the chain's lag sum ``acc = intercept[j]; acc += weights_t[m, j] * window[m]``."""
+    steps, d = plan.shape
+    a = min(lead, steps)
+    buffer = np.empty((lags, d))
+    for r in range(lags):
+        for j in range(d):
+            buffer[r, j] = windows[0, r, j]
+    chain = np.empty((a, d))
+    for h in range(a):
+        for j in range(d):
+            acc = intercept[j]
+            for r in range(lags):
+                for c in range(d):
+                    acc += weights_t[r * d + c, j] * buffer[r, c]
+            chain[h, j] = acc
+        for r in range(lags - 1):
+            for j in range(d):
+                buffer[r, j] = buffer[r + 1, j]
+        for j in range(d):
+            buffer[lags - 1, j] = chain[h, j]
+    for h in range(a, steps):
+        for j in range(d):
+            plan[h, j] = chain[a - 1, j] + (plan[h, j] - plan[a - 1, j])
+    for h in range(a):
+        for j in range(d):
+            plan[h, j] = chain[h, j]
+            if lead_spread.shape[0] >= a:
+                spread[h, j] = lead_spread[h, j]
 
 
 def _compiled() -> Any:
@@ -634,7 +696,8 @@ def _compiled() -> Any:
     key, search = njit_cached(_window_key), njit_cached(_search)
     nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search))
     match = njit_cached(rebind(_match, _nearest_rows=nearest))
-    follow = njit_cached(rebind(_follow, _nearest_rows=nearest))
+    follow = njit_cached(rebind(_follow, _nearest_rows=nearest,
+                                _hand_over=njit_cached(_hand_over)))
     return match, nearest, follow
 
 

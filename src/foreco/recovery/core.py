@@ -39,8 +39,8 @@ from foreco.data.trajectory import as_trajectory_array
 from foreco.errors import ConfigError, DataError
 from foreco.forecast.base import Forecaster, check_is_fitted
 from foreco.forecast.simple import Hold
-from foreco.recovery.compiled import (lag_sum_rows, lag_sum_step, linear_form, linear_recovery,
-                                      resolve_engine)
+from foreco.recovery.compiled import (have_numba, lag_sum_rows, lag_sum_step, linear_form,
+                                      linear_recovery, resolve_engine)
 from foreco.recovery.policy import LimitClamp, RecoveryPolicy, sender_forecasts
 from foreco.recovery.stream import RecoveryCounters, RecoveryStream, Status, miss_status
 
@@ -125,8 +125,9 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
         ``"auto"`` picks ``"numba"`` when it can. For a linear forecaster the engines (and
         :class:`RecoveryCore`) give bit-identical results. With an active ``policy``,
         ``"numba"`` runs the compiled policy kernel of :mod:`foreco.recovery.policy_kernel`
-        (fade, limits and stabilise; ConfigError for rejoin, resync, piggyback or an online
-        forecaster), ``"python"`` drives a :class:`~foreco.recovery.stream.RecoveryStream`
+        (fade, limits and stabilise, also for a planning forecaster, MotionMatch, whose plan
+        is compiled; ConfigError for rejoin, resync, piggyback, an online forecaster or a plan
+        made in Python), ``"python"`` drives a :class:`~foreco.recovery.stream.RecoveryStream`
         slot by slot (undisturbed on-time stretches are copied in blocks), and ``"auto"`` takes
         the kernel when it can; both give bit-identical results.
     policy : RecoveryPolicy, optional
@@ -142,7 +143,7 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
     """
     deadline = _check_setup(forecaster, deadline_s)
     form = None if forecaster.online else linear_form(forecaster)
-    kind = resolve_engine(engine, forecaster, form)
+    kind = _resolve_kind(engine, forecaster, form)
     if policy is not None and not isinstance(policy, RecoveryPolicy):
         raise ConfigError(f"'policy' must be a RecoveryPolicy, got {policy!r}")
     commands = as_trajectory_array(q, "q")
@@ -170,6 +171,21 @@ def simulate_detailed(q: Any, delays_s: Any, forecaster: Forecaster, deadline_s:
         status = np.where(missed, Status.HOLD, Status.ON_TIME).astype(np.int8)
         return SimulationResult(executed, status)
     return SimulationResult(*_recover_by_depth(commands, missed, start, forecaster, form))
+
+
+def _resolve_kind(engine: object, forecaster: Forecaster,
+                  form: tuple[np.ndarray, np.ndarray] | None) -> str:
+    """:func:`~foreco.recovery.compiled.resolve_engine`, and for a planning forecaster
+    (offline) ``"numba"`` too when numba is installed: the compiled policy kernel plans its
+    bursts (:func:`~foreco.recovery.policy_kernel.kernel_refusal` says when it cannot)."""
+    if isinstance(engine, str) and engine in ("auto", "numba") and forecaster.plans \
+            and not forecaster.online:
+        if have_numba():
+            return "numba"
+        if engine == "numba":
+            raise ConfigError("'engine' is 'numba' but numba is not installed (pip install numba)")
+        return "python"
+    return resolve_engine(engine, forecaster, form)
 
 
 def _recover_by_depth(commands: np.ndarray, missed: np.ndarray, start: np.ndarray,
@@ -302,7 +318,13 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
     arrivals due by a slot, then the slot, then the slot's own piggybacked forecast); stretches
     of on-time commands that need no policy action (the stream is settled and no late command
     lands) are copied in one block."""
-    if kind == "numba":  # resolve_engine: "numba" asked for, or "auto" with numba and a linear form
+    if period_s is None and policy.is_plain and not forecaster.online:
+        # a planning forecaster under the paper's rule: nothing the rule does reads the
+        # period (no limits, no late command is used); it only places late arrivals, which
+        # then merely end the block copies early
+        period_s = max(deadline, 1e-3)
+    if kind == "numba":  # _resolve_kind: "numba" asked for, or "auto" with numba and a linear
+        # form or a planning forecaster
         from foreco.recovery.policy_kernel import kernel_refusal, policy_recovery
 
         reason = kernel_refusal(forecaster, policy)
@@ -315,11 +337,6 @@ def _simulate_policy(commands: np.ndarray, delays: np.ndarray, forecaster: Forec
             missed = delays > deadline
             return SimulationResult(*policy_recovery(commands, missed, start, forecaster, policy,
                                                      period, "numba"))
-    if period_s is None and policy.is_plain and not forecaster.online:
-        # a planning forecaster under the paper's rule: nothing the rule does reads the
-        # period (no limits, no late command is used); it only places late arrivals, which
-        # then merely end the block copies early
-        period_s = max(deadline, 1e-3)
     period = _check_period(period_s)
     n, d = commands.shape
     stream = RecoveryStream(forecaster, start, period, policy)

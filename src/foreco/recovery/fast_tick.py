@@ -275,8 +275,13 @@ def have_numba() -> bool:
 
 def fast_refusal(forecaster: Forecaster, policy: RecoveryPolicy) -> str | None:
     """Why :class:`TickKernel` cannot run ``policy`` with ``forecaster`` (None if it can): the
-    compiled policy kernel's reasons, or a fade whose gain table would be too long."""
+    compiled policy kernel's reasons, a planning forecaster or fade's spread limit (the batch
+    kernel runs them, this step does not), or a fade whose gain table would be too long."""
     reason = _pk.kernel_refusal(forecaster, policy)
+    if reason is None and getattr(forecaster, "plans", False):
+        reason = f"the {type(forecaster).__name__} plans each burst (the fast tick does not)"
+    if reason is None and policy.fade is not None and policy.fade.spread_limit is not None:
+        reason = "'fade.spread_limit' reads the forecaster's spread (the fast tick does not)"
     if reason is None and policy.fade is not None \
             and policy.fade.hold_after - policy.fade.after >= MAX_GAINS:
         reason = f"'fade.hold_after' is more than {MAX_GAINS} slots after 'fade.after'"

@@ -11,16 +11,32 @@ foreco`` never imports numba; the same source runs as plain Python, which the te
   Hold, MovingAverage, VAR, or one with ``_linear_form``), offline (``online = False``); with
   ``stabilise`` the forecast is :func:`~foreco.recovery.stability.stabilised_form` of it, as the
   stream builds it;
+* planning forecasters (``plans = True``: :class:`~foreco.forecast.MotionMatch`) whose plan is
+  compiled (``_plan_arrays()`` is not None: numba installed, ``query_engine`` not
+  ``"scipy"``). As in the stream, a burst's first miss plans the burst from the R history
+  entries before it (``fade.stop_after`` steps, or :data:`~foreco.recovery.stream.PLAN_STEPS`
+  without fade), a burst that began before R slots plans at its first miss from slot R on,
+  and one that outlasts its plan plans again; the plan is made by
+  :func:`foreco.forecast.motion_match._follow`, the compiled function ``MotionMatch._plan``
+  itself calls (the plain-Python engine calls its source), so the plans are the stream's bits.
+  Only the plan rows a burst reads are made (a row does not depend on how many are), all of
+  them with a spread limit. ``stabilise`` changes nothing here, as in the stream (a plan is
+  not a linear chain);
 * any combination of the switches ``fade`` (with ``coast``, the guard and ``guard_window``,
-  ``hold_after`` and ``stop_after``), ``limits`` (the clamp of
-  :class:`~foreco.recovery.limits.LimitClamp`, the catch-up after a miss, the ``limited`` and
-  ``beyond_limits`` counters) and ``stabilise``, and a calibrated (``auto``) policy made of them.
+  ``hold_after``, ``stop_after`` and ``spread_limit``: fade starts at the first step whose
+  largest spread passes the limit if that is earlier than ``after``, read from the burst's
+  plan, or from the chain's ``burst_spread`` table of a linear forecaster, VAR's), ``limits``
+  (the clamp of :class:`~foreco.recovery.limits.LimitClamp`, the catch-up after a miss, the
+  ``limited`` and ``beyond_limits`` counters) and ``stabilise``, and a calibrated (``auto``)
+  policy made of them.
 
 Not here, so on the Python stream: ``rejoin`` (its transitions are planned by ruckig, a C++
 library called through Python, which compiled code cannot call), ``resync`` (late commands
 rewrite the history and re-forecast the window behind them) and ``piggyback`` (the sender's
-forecasts are made lazily, by the sender's model in Python), and online or non-linear
-forecasters (their ``_predict_next`` is Python). :func:`kernel_refusal` says which applies.
+forecasts are made lazily, by the sender's model in Python), online or non-linear forecasters
+(their ``_predict_next`` is Python), and a planning forecaster whose plan is made in Python
+(the scipy query engine). :func:`kernel_refusal` says which applies. The agent's one-slot step
+(:mod:`foreco.recovery.fast_tick`) shares the helpers but neither plans nor reads a spread.
 
 Bit for bit
 -----------
@@ -36,8 +52,9 @@ same IEEE double operations in the same order as in :mod:`foreco.recovery.stream
   for either zero, and each expression keeps the stream's association (``proposal - 2.0 * h1 +
   h2``, ``step * n * (n + 1.0) / 2.0``, ...);
 * fade's gains ``factor ** (burst - after)`` are computed by Python, the stream's own
-  expression, into a table: numba's ``float ** int`` multiplies repeatedly (it differs from
-  C's ``pow`` in the last bits for most exponents), so the kernel never raises to a power;
+  expression, into a table indexed by the exponent (so a spread's earlier start reads it
+  too): numba's ``float ** int`` multiplies repeatedly (it differs from C's ``pow`` in the
+  last bits for most exponents), so the kernel never raises to a power;
 * one value is skipped, not computed differently: a joint farther than :func:`_far_rooms`
   from a position limit has a brake speed above its speed limit, so the clamp's speed window
   is capped by the speed limit there whatever the brake speed's exact value (which the clamp
@@ -47,8 +64,11 @@ The stream's state maps onto arrays: the history the forecaster reads is one row
 (the raw proposal on a miss, the real command on an on-time slot; the initial pose before slot
 0), the executed ring is the executed array itself (the initial pose twice before slot 0), the
 operator's velocity is known exactly when the previous slot was on time (the stream's
-``_last_real`` is always the latest on-time command), and ``_verbatim``, ``_diverged`` and the
-burst counters are scalars updated where the stream updates them. The batch form's block copy
+``_last_real`` is always the latest on-time command), ``_verbatim``, ``_diverged``, the burst
+counters, the plan's origin and the burst's fade start are scalars updated where the stream
+updates them, and the plan and its spread are arrays made at the stream's ``_make_plan``
+(every on-time slot drops the stream's plan; here the next burst's first miss does, the only
+point that could read it). The batch form's block copy
 of settled on-time stretches is not needed: the kernel executes each slot as the stream's
 ``execute`` would, which the block copy equals.
 """
@@ -62,13 +82,14 @@ import numpy as np
 
 from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster
+from foreco.forecast.motion_match import _follow
 from foreco.forecast.simple import Hold
 from foreco.jit import rebind
 from foreco.recovery.compiled import linear_form
 from foreco.recovery.limits import LimitClamp
 from foreco.recovery.policy import RecoveryPolicy
 from foreco.recovery.stability import stabilised_form
-from foreco.recovery.stream import RecoveryCounters
+from foreco.recovery.stream import PLAN_STEPS, RecoveryCounters
 
 __all__ = ["kernel_refusal", "policy_recovery"]
 
@@ -97,17 +118,25 @@ def kernel_refusal(forecaster: Forecaster, policy: RecoveryPolicy) -> str | None
         return f"the {name} adapts online (its update runs in Python)"
     if policy.rejoin is not None:
         return "'rejoin' plans with ruckig, which compiled code cannot call"
-    if getattr(forecaster, "plans", False):
-        return f"the {name} plans each burst (its plan is Python)"
-    if policy.fade is not None and policy.fade.spread_limit is not None:
-        return "'fade.spread_limit' reads the forecaster's spread (Python)"
     if policy.resync:
         return "'resync' rewrites the history with late commands (Python stream only)"
     if policy.piggyback is not None:
         return "'piggyback' uses the sender's forecasts, made in Python"
+    if getattr(forecaster, "plans", False):
+        if _plan_arrays(forecaster) is None:
+            return (f"the {name} plans each burst in Python (query_engine "
+                    f"{getattr(forecaster, 'query_engine', None)!r}, or numba missing: no "
+                    "compiled plan, _plan_arrays() is None)")
+        return None
     if linear_form(forecaster) is None:
         return f"the {name} has no linear one-step forecast (_linear_form)"
     return None
+
+
+def _plan_arrays(forecaster: Forecaster) -> tuple | None:
+    """The compiled plan's arguments of a planning forecaster (``_plan_arrays()``), or None."""
+    method = getattr(forecaster, "_plan_arrays", None)
+    return None if method is None else method()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -292,6 +321,47 @@ def _implausible(proposal, history, h, slot, lags, limit, guard_window):  # noqa
     return False
 
 
+def _make_plan(history, h, window, inverse, lags, k, eps, keys,  # noqa: ANN001, ANN202
+               dims, splits, lesser, greater, start, end, order, last, stop, commands, lead,
+               lead_weights_t, lead_intercept, lead_spread, plan, spread):
+    """``RecoveryStream._make_plan``: the planning forecaster's plan and spread (``plan``,
+    ``spread``: (steps, d)) from the window of the R history entries before row ``h``, by
+    :func:`foreco.forecast.motion_match._follow` (the function ``MotionMatch._plan`` calls)."""
+    for r in range(lags):
+        for j in range(window.shape[2]):
+            window[0, r, j] = history[h - lags + r, j]
+    _follow(window, inverse, lags, k, eps, keys, dims, splits, lesser, greater, start, end,
+            order, last, stop, commands, lead, lead_weights_t, lead_intercept, lead_spread,
+            plan, spread)
+
+
+def _misses_ahead(missed, i, steps):  # noqa: ANN001, ANN202
+    """Consecutive misses from slot ``i`` on, at most ``steps``: the plan rows a burst reads.
+    Row h of a plan does not depend on how many rows are made, so making only these gives the
+    stream's values (the stream's plan keeps its full length for the re-plan test)."""
+    m = 0
+    while m < steps and i + m < missed.shape[0] and missed[i + m]:
+        m += 1
+    return m
+
+
+def _first_wide(spread, limit):  # noqa: ANN001, ANN202
+    """``RecoveryStream._start_burst``'s spread test: the first row whose largest entry
+    (``np.max``: NaN if any entry is NaN, and NaN is never wide) is above ``limit``; -1: none."""
+    for row in range(spread.shape[0]):
+        wide = False
+        nan = False
+        for j in range(spread.shape[1]):
+            v = spread[row, j]
+            if v != v:
+                nan = True
+            elif v > limit:
+                wide = True
+        if wide and not nan:
+            return row
+    return -1
+
+
 # ---------------------------------------------------------------------------------------------
 # the kernel
 # ---------------------------------------------------------------------------------------------
@@ -299,6 +369,10 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                      fade, after, hold_after, stop_after, factor, gains, accel_limit,
                      speed_limit, coast, guard_window,
                      limits, lower, upper, vmax, a_step, u, far, period,
+                     plans, plan_steps, spread_limit, chain_after,
+                     p_inverse, p_lags, p_k, p_eps, p_keys, p_dims, p_splits, p_lesser,
+                     p_greater, p_start, p_end, p_order, p_last, p_stop, p_train,
+                     p_lead, p_lead_w, p_lead_b, p_lead_spread,
                      executed, history, status, counters):
     """The stream's rule over the whole stream; one source for numba and for plain Python.
 
@@ -306,13 +380,30 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
     first 2 and P >= 2 rows (the pose before slot 0); slot i writes ``executed[i + 2]`` (what
     the arm did) and ``history[i + P]`` (what the forecaster reads), ``status[i]``, and the
     counters (in the order of :data:`_COUNTERS`) are written at the end. ``gains[k]`` is
-    ``factor ** k`` as Python computes it.
+    ``factor ** k`` as Python computes it, for k up to ``hold_after`` (or T).
+
+    With ``plans`` the forecast is the planning forecaster's plan (``weights`` and
+    ``intercept`` are not read): made at a burst's first miss from the R history entries
+    before it (R = ``lags`` slots in), ``plan_steps`` long, made again when a burst outlasts
+    it; ``p_inverse`` .. ``p_lead_spread`` are :func:`~foreco.forecast.motion_match._follow`'s
+    arguments (``_plan_arrays()``; ``p_train`` the training commands, ``p_lead`` .. the lead
+    chain's). ``spread_limit`` > 0
+    (fade's, 0: off) moves a burst's fade start to the plan's first wide step;
+    ``chain_after`` (>= 0) is that step for a chain whose spread does not depend on the
+    history (VAR's ``burst_spread``; -1: none).
     """
     n, d = q.shape
     pad = history.shape[0] - n
     q_out = np.empty(d)
     raw = np.empty(d)
     limited_q = np.empty(d)
+    steps = plan_steps if plans else 1   # the plan's length in the stream (re-plan test)
+    window = np.empty((1, lags, d))
+    plan = np.empty((1, d))              # its rows this burst reads (all with a spread limit)
+    plan_spread = np.empty((1, d))
+    planned = False       # RecoveryStream._plan is not None
+    origin = 0            # RecoveryStream._plan_origin
+    burst_after = after   # RecoveryStream._fade_after: after, or the spread's earlier start
     verbatim = 2          # consecutive latest slots that executed their real command verbatim
     burst = 0             # current_burst
     longest = 0
@@ -381,18 +472,56 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
         else:
             # -- missed: RecoveryStream._on_miss, then the limits
             b = burst + 1
-            if fade and coast and unreached and limits and (b > after or diverged):
+            if b == 1:            # RecoveryStream._start_burst
+                planned = False
+                wide = chain_after
+                if plans and i >= lags:
+                    rows = steps if spread_limit > 0.0 else _misses_ahead(missed, i, steps)
+                    plan = np.empty((rows, d))
+                    plan_spread = np.empty((rows, d))
+                    _make_plan(history, h, window, p_inverse, p_lags, p_k, p_eps, p_keys,
+                               p_dims, p_splits, p_lesser, p_greater, p_start, p_end, p_order,
+                               p_last, p_stop, p_train, p_lead, p_lead_w, p_lead_b,
+                               p_lead_spread, plan, plan_spread)
+                    planned = True
+                    origin = i
+                    if spread_limit > 0.0:
+                        wide = _first_wide(plan_spread, spread_limit)
+                burst_after = after if wide < 0 else min(after, wide)
+            if fade and coast and unreached and limits and (b > burst_after or diverged):
                 st = _approach(executed, e, vt, vv, factor, b, stop_after, u, period, q_out, raw)
             elif fade and b > hold_after:
                 st = 3 if b > stop_after else 2
                 for j in range(d):
                     q_out[j] = executed[e - 1, j]
                     raw[j] = executed[e - 1, j]
-            elif fade and coast and b > after:
-                st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)
+            elif fade and coast and b > burst_after:
+                st = _coast(executed, e, b, burst_after, factor, speed_limit, q_out, raw)
             else:
-                st = _chain_proposal(executed, e, history, h, i, lags, is_hold, weights,
-                                     intercept, raw)
+                if plans:         # RecoveryStream._proposal with a plan
+                    if i < lags:
+                        st = 2
+                        for j in range(d):
+                            raw[j] = executed[e - 1, j]
+                    else:
+                        ahead = i - origin
+                        if not planned or ahead >= steps:   # none yet, or outlasted
+                            rows = _misses_ahead(missed, i, steps)
+                            plan = np.empty((rows, d))
+                            plan_spread = np.empty((rows, d))
+                            _make_plan(history, h, window, p_inverse, p_lags, p_k, p_eps,
+                                       p_keys, p_dims, p_splits, p_lesser, p_greater, p_start,
+                                       p_end, p_order, p_last, p_stop, p_train, p_lead,
+                                       p_lead_w, p_lead_b, p_lead_spread, plan, plan_spread)
+                            planned = True
+                            origin = i
+                            ahead = 0
+                        st = 1
+                        for j in range(d):
+                            raw[j] = plan[ahead, j]
+                else:
+                    st = _chain_proposal(executed, e, history, h, i, lags, is_hold, weights,
+                                         intercept, raw)
                 if not fade or st != 1:
                     for j in range(d):
                         q_out[j] = raw[j]
@@ -404,12 +533,13 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                         st = _approach(executed, e, vt, vv, factor, b, stop_after, u, period,
                                        q_out, raw)
                     else:
-                        st = _coast(executed, e, b, after, factor, speed_limit, q_out, raw)
-                elif b <= after:
+                        st = _coast(executed, e, b, burst_after, factor, speed_limit, q_out,
+                                    raw)
+                elif b <= burst_after:
                     for j in range(d):
                         q_out[j] = raw[j]
                 else:
-                    gain = gains[b - after]
+                    gain = gains[b - burst_after]
                     for j in range(d):
                         q_out[j] = executed[e - 1, j] + gain * (raw[j] - history[h - 1, j])
             if limits:
@@ -478,9 +608,35 @@ def _numba_kernel() -> Any:
     if "kernel" not in _COMPILED:
         import numba  # lazy: `import foreco` must not import numba
 
+        from foreco.forecast.motion_match import _numba_follow
+
         jit = numba.njit(cache=True, nogil=True)
-        _COMPILED["kernel"] = jit(rebind(_policy_recovery, **compiled_helpers()))
+        # the plan is the compiled _follow that MotionMatch._plan itself calls: the same bits.
+        # numba's on-disk cache of this kernel holds _follow's code but is checked against
+        # this file's stamp only: after an edit of motion_match.py, touch this file (or clear
+        # __pycache__'s .nbi/.nbc) so the kernel does not keep the old plan
+        make_plan = jit(rebind(_make_plan, _follow=_numba_follow()))
+        _COMPILED["kernel"] = jit(rebind(_policy_recovery, **compiled_helpers(),
+                                         _make_plan=make_plan, _first_wide=jit(_first_wide),
+                                         _misses_ahead=jit(_misses_ahead)))
     return _COMPILED["kernel"]
+
+
+#: :func:`_follow`'s argument types, in order (after the window): see ``_plan_arrays()``
+_FOLLOW_TYPES = (np.float64, int, int, float, np.float64, np.int64, np.float64, np.int64,
+                 np.int64, np.int64, np.int64, np.int64, np.int64, np.int64, np.float64,
+                 int, np.float64, np.float64, np.float64)
+#: stand-ins of the same types for a forecaster that does not plan (never read)
+_NO_PLAN = (np.ones(1), 1, 1, 1.0, np.zeros((1, 1)), np.zeros(1, np.int64), np.zeros(1),
+            *(np.zeros(1, np.int64) for _ in range(7)), np.zeros((1, 1)),
+            0, np.zeros((1, 1)), np.zeros(1), np.zeros((0, 1)))
+
+
+def _follow_arguments(arrays: tuple) -> tuple:
+    """``_plan_arrays()`` with each entry of the type the kernel is compiled for (contiguous
+    float64 and int64 arrays, Python int and float): the same values, so the same plan."""
+    return tuple(kind(a) if kind in (int, float) else np.ascontiguousarray(a, dtype=kind)
+                 for kind, a in zip(_FOLLOW_TYPES, arrays, strict=True))
 
 
 def policy_recovery(commands: np.ndarray, missed: np.ndarray, start: np.ndarray,
@@ -498,7 +654,7 @@ def policy_recovery(commands: np.ndarray, missed: np.ndarray, start: np.ndarray,
     start : ndarray of shape (d,)
         Pose before slot 0.
     forecaster : Forecaster
-        Fitted, offline, with a linear one-step forecast.
+        Fitted, offline, with a linear one-step forecast or a compiled plan.
     policy : RecoveryPolicy
         Without rejoin, resync and piggyback (:func:`kernel_refusal`).
     period_s : float
@@ -530,25 +686,44 @@ def policy_recovery(commands: np.ndarray, missed: np.ndarray, start: np.ndarray,
                           "foreco.recovery.calibrate(forecaster, validation, period_s)")
     lags = forecaster.history_length
     period = float(period_s)
-    weights, intercept = linear_form(forecaster)
-    if policy.stabilise is not None:  # as RecoveryStream builds its forecast
-        weights, intercept = stabilised_form(weights, intercept, lags,
-                                             policy.stabilise.max_radius)
+    fade = policy.fade
+    plans = bool(forecaster.plans)
+    plan_steps = PLAN_STEPS if fade is None else int(fade.stop_after)   # RecoveryStream's
+    if plans:   # the plan is the forecast (RecoveryStream never reads a linear form then)
+        weights, intercept = np.zeros((d, 1)), np.zeros(d)
+        follow = _follow_arguments(_plan_arrays(forecaster))
+        chain_spread = None
+    else:
+        weights, intercept = linear_form(forecaster)
+        if policy.stabilise is not None:  # as RecoveryStream builds its forecast
+            weights, intercept = stabilised_form(weights, intercept, lags,
+                                                 policy.stabilise.max_radius)
+        follow = _NO_PLAN
+        chain_spread = None   # RecoveryStream._chain_spread, read only for a spread limit
+        if fade is not None and fade.spread_limit is not None and not isinstance(forecaster,
+                                                                                 Hold):
+            chain_spread = forecaster.burst_spread(plan_steps)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     intercept = np.ascontiguousarray(intercept, dtype=np.float64)
 
-    fade = policy.fade
     gains = np.ones(1)
     after = hold_after = stop_after = 0
-    factor = accel_limit = speed_limit = 0.0
+    factor = accel_limit = speed_limit = spread_limit = 0.0
+    chain_after = -1
     coast = guard_window = False
     if fade is not None:
         after, hold_after, stop_after = int(fade.after), int(fade.hold_after), int(fade.stop_after)
-        # the stream's own expression (Python's pow), for every burst that can fade: burst <= T
+        # the stream's own expression (Python's pow) for every exponent burst - after, with
+        # the spread's earlier start too (after >= 0), of a burst that can fade: burst <= T
         top = min(hold_after, n)
-        gains = np.array([1.0] + [fade.factor ** (b - fade.after)
-                                  for b in range(after + 1, top + 1)], dtype=np.float64)
+        gains = np.array([1.0] + [fade.factor ** m for m in range(1, top + 1)],
+                         dtype=np.float64)
         factor = float(fade.factor)
+        if fade.spread_limit is not None:
+            spread_limit = float(fade.spread_limit)
+            if chain_spread is not None:   # RecoveryStream._start_burst on the chain's table
+                wide = np.flatnonzero(np.max(chain_spread, axis=1) > fade.spread_limit)
+                chain_after = int(wide[0]) if len(wide) else -1
         accel_limit = float(fade.guard_acceleration * period * period)
         speed_limit = float(fade.guard_velocity * period)
         coast, guard_window = bool(fade.coast), bool(fade.guard_window)
@@ -573,6 +748,7 @@ def policy_recovery(commands: np.ndarray, missed: np.ndarray, start: np.ndarray,
     kernel(commands, np.ascontiguousarray(missed, dtype=np.bool_), weights, intercept, int(lags),
            isinstance(forecaster, Hold), fade is not None, after, hold_after, stop_after, factor,
            gains, accel_limit, speed_limit, coast, guard_window, policy.limits is not None,
-           *bounds, period, executed, history, status, counters)
+           *bounds, period, plans, plan_steps, spread_limit, chain_after, *follow,
+           executed, history, status, counters)
     result = RecoveryCounters(**{name: int(value) for name, value in zip(_COUNTERS, counters)})
     return executed[2:], status, result
