@@ -1,14 +1,19 @@
-"""MotionMatch's cost: one chained forecast (the agent's hot path) and the batch recovery rule
-(what the sweep runs), with VAR(5) and Hold as baselines in the same run.
+"""MotionMatch's cost: the agent's tick on a miss (what ``foreco agent`` runs per slot) and the
+batch recovery rule (what the sweep runs), with VAR(5) and Hold as baselines in the same run.
 
 Data: the real Piper recording (``../shared/data/real/piper-leader-follower``; 55 episodes at
 15 fps), trained on the first 80 % of its episodes; or ``--data synthetic``, a pick-and-place
 motion repeated in 50 segments (tests/forecast/test_motion_match.py's generator).
 
-1. One-step latency: ``_predict_next`` (the recovery core's call) on a chain that grows, i.e.
-   bursts of ``--burst`` misses from random origins in the test episodes, each forecast fed back;
-   MotionMatch and VAR(5) each on its own chain from the same origins, interleaved; p50 and p99
-   over ``--calls`` calls.
+1. The agent's tick: ``RecoveryCore.tick`` (the agent's call, one per slot) timed on each missed
+   slot of bursts of ``--burst`` misses from random origins in the test episodes, the core fed
+   the episode on time before; MotionMatch (k = 16, and the Piper benchmark's choice k = 32,
+   recent = 8, lead = 4) and VAR(5) under the plain rule and under a fade whose horizon
+   (``--horizon-s``, 7 s) is the plan's length; p50 and p99 over all missed ticks, and apart for
+   a burst's first miss (where the plan's first part is made: the stream makes a plan 8, 16, then
+   32 rows at a time as the burst reaches them); MotionMatch also with ``RecoveryCore.prepare()``
+   after every tick, as the agent calls it while it waits for the next slot (the first part of
+   the plan is then made before the miss; its cost is timed apart, off the tick).
 2. Batch: ``Variant(model).simulate(q, delays, deadline, period)`` (the sweep's call) on a stream
    of ``--commands`` commands (the test episodes, repeated) with ``--miss`` of them missed in
    bursts of ``--burst``; best of ``--repeats``; command-steps/s counts every command. With the
@@ -56,16 +61,49 @@ def load(kind: str) -> tuple[list[np.ndarray], list[np.ndarray], float]:
     return arrays[:n], arrays[n:], period
 
 
+def agent_ticks(model, policy, test: list, origins: list, burst: int, period: float,
+                prepare: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wall time (us) of ``RecoveryCore.tick`` on missed slots, as the agent calls it: for each
+    origin a core fed the test episode on time up to it, then ``burst`` misses; with
+    ``prepare``, ``core.prepare()`` after every tick, as the agent calls it while it waits.
+    Returns the first miss of each burst (where a plan is made or taken), the later misses,
+    and the ``prepare()`` calls that made a plan."""
+    from foreco.recovery import RecoveryCore
+
+    first, later, made = [], [], []
+    for k, o in origins:
+        q = test[k]
+        core = RecoveryCore(model, period, period, initial=q[0], policy=policy)
+        for slot in range(o + burst):
+            if slot < o:
+                core.on_command(slot, q[slot], slot * period + 0.5 * period)
+            t0 = time.perf_counter_ns()
+            core.tick(slot)
+            dt = (time.perf_counter_ns() - t0) / 1e3
+            if slot == o:
+                first.append(dt)
+            elif slot > o:
+                later.append(dt)
+            if prepare:
+                t0 = time.perf_counter_ns()
+                if core.prepare():
+                    made.append((time.perf_counter_ns() - t0) / 1e3)
+    return np.array(first), np.array(later), np.array(made)
+
+
 def main() -> None:
     import foreco
     from foreco.experiments.variants import Variant
     from foreco.forecast import VAR, Hold, MotionMatch
-    from foreco.recovery import RecoveryPolicy, simulate_detailed
+    from foreco.recovery import Fade, RecoveryPolicy, simulate_detailed
     from foreco.recovery.policy_kernel import kernel_refusal
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", choices=("piper", "synthetic"), default="piper")
-    parser.add_argument("--calls", type=int, default=10_000)
+    parser.add_argument("--calls", type=int, default=10_000,
+                        help="missed ticks timed per model and policy")
+    parser.add_argument("--horizon-s", type=float, default=7.0,
+                        help="fade's horizon of the timed policy (the plan's length)")
     parser.add_argument("--burst", type=int, default=25)
     parser.add_argument("--commands", type=int, default=100_000)
     parser.add_argument("--miss", type=float, default=0.10)
@@ -74,6 +112,8 @@ def main() -> None:
     train, test, period = load(args.data)
     engines = ["numba", "scipy"] if importlib.util.find_spec("numba") else ["scipy"]
     mm = MotionMatch().fit(train)
+    # the configuration the Piper benchmark's validation chose (benchmarks/long_outages.py)
+    led = MotionMatch(k=32, recent=8, lead=4).fit(train)
     var, hold = VAR(lags=5).fit(train), Hold().fit(train)
     print(f"foreco {foreco.__version__}, numpy {np.__version__}, Python "
           f"{platform.python_version()}; data {args.data}: {len(train)} training segments "
@@ -84,32 +124,41 @@ def main() -> None:
     rng = np.random.default_rng(0)
     rows = []
 
-    # -- 1. one-step latency on growing chains ---------------------------------------------------
+    # -- 1. the agent's tick: RecoveryCore, as foreco agent runs it -------------------------------
     bursts = -(-args.calls // args.burst)
     choice = rng.integers(0, len(test), size=bursts)
-    origins = [(int(k), int(rng.integers(5, len(test[k])))) for k in choice]
+    origins = [(int(k), int(rng.integers(10, max(11, len(test[k]) - args.burst)))) for k in choice]
+    horizon = max(args.burst + 5, int(round(args.horizon_s / period)))
+    policies = {"plain rule": RecoveryPolicy(),
+                f"fade, horizon {horizon} slots": RecoveryPolicy(fade=Fade(
+                    after=horizon, hold_after=horizon, stop_after=horizon, factor=0.9,
+                    coast=True, guard_acceleration=1e6))}
+    models = {"VAR(5)": var, f"MotionMatch(k={mm.k})": mm,
+              f"MotionMatch(k={led.k}, recent={led.recent}, lead={led.lead})": led}
     for engine in engines:
-        mm.query_engine = engine
-        mm._predict_next(test[0][:5])  # compile / warm up
-        times = {"mm": [], "var": []}
-        for k, o in origins:
-            chains = {"mm": test[k][o - 5:o].copy(), "var": test[k][o - 5:o].copy()}
-            for _ in range(args.burst):
-                for name, model in (("mm", mm), ("var", var)):
-                    window = np.ascontiguousarray(chains[name][-5:])
-                    t0 = __import__("time").perf_counter_ns()
-                    nxt = model._predict_next(window)
-                    times[name].append(__import__("time").perf_counter_ns() - t0)
-                    chains[name] = np.vstack([chains[name], nxt])
-        for name, label in (("mm", f"MotionMatch ({engine} query)"), ("var", "VAR(5)")):
-            if name == "var" and engine != engines[0]:
-                continue
-            us = np.array(times[name][:args.calls]) / 1e3
-            rows.append((f"one-step forecast, chained: {label}", f"{np.median(us):.1f} us",
-                         f"{np.percentile(us, 99):.1f} us", f"{len(us)} calls"))
-        base = np.median(np.array(times["var"]) / 1e3)
-        rows.append((f"  MotionMatch ({engine}) / VAR median", f"{np.median(times['mm']) / 1e3 / base:.1f}x",
-                     "", ""))
+        for model in (mm, led):
+            model.query_engine = engine
+        for label, policy in policies.items():
+            for name, model in models.items():
+                if name == "VAR(5)" and engine != engines[0]:
+                    continue
+                for prepare in ((False,) if name == "VAR(5)" else (False, True)):
+                    first, later, made = agent_ticks(model, policy, test, origins, args.burst,
+                                                     period, prepare)
+                    every = np.concatenate([first, later])
+                    who = name if name == "VAR(5)" else f"{name} ({engine} query)"
+                    how = ", plan prepared between ticks" if prepare else ""
+                    rows.append((f"agent tick on a miss, {label}: {who}{how}",
+                                 f"{np.median(every):.1f} us",
+                                 f"{np.percentile(every, 99):.1f} us",
+                                 f"{len(every)} missed ticks; max {every.max():.0f} us; first "
+                                 f"miss of a burst p50 {np.median(first):.1f} / p99 "
+                                 f"{np.percentile(first, 99):.1f} us"))
+                    if prepare:
+                        rows.append((f"  prepare() between ticks (off the tick): {who}",
+                                     f"{np.median(made):.1f} us",
+                                     f"{np.percentile(made, 99):.1f} us",
+                                     f"{len(made)} plans prepared (one per on-time slot)"))
 
     # -- 2. batch form -----------------------------------------------------------------------
     q = np.vstack(test)

@@ -154,17 +154,30 @@ def test_step_wise_core_executes_the_batch_form_plans():
 
 
 @pytest.mark.skipif(len(ENGINES) < 2, reason="numba is not installed: one engine only")
+@pytest.mark.skipif("numba" not in ENGINES, reason="numba is not installed")
 def test_query_engines_agree():
+    # the compiled search, exhaustive (the default for a small index) and by the tree, and
+    # scipy's cKDTree: the same neighbours (no ties in this noisy data), so the same forecasts
     segments = pick_and_place(6, seed=5)
-    model = MotionMatch().fit(segments[:5])
     windows = np.stack([segments[5][s - 5:s] for s in range(5, len(segments[5]))])
     out = {}
-    for engine in ENGINES:
+    for engine, entries in (("scipy", None), ("numba", None), ("numba", 0)):
+        model = MotionMatch().fit(segments[:5])
         model.query_engine = engine
-        out[engine] = (model.predict_batch(windows, 3),
-                       np.stack([model.forecast_spread(w) for w in windows[::7]]))
-    np.testing.assert_allclose(out["numba"][0], out["scipy"][0], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(out["numba"][1], out["scipy"][1], rtol=0, atol=1e-12)
+        if entries is not None:
+            model.brute_force_entries = entries
+        flat = model._kernel_arrays()
+        label = engine if flat is None else ("scan" if flat[5].shape[0] else "tree")
+        out[label] = (model.predict_batch(windows, 3),
+                      np.stack([model.forecast_spread(w) for w in windows[::7]]),
+                      np.stack([model.plan(w, 30) for w in windows[::11]]))
+    assert set(out) == {"scipy", "scan", "tree"}
+    for label in ("scan", "tree"):
+        for got, want in zip(out[label], out["scipy"]):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the scan and the tree sum each distance in the same order: the same bits
+    for got, want in zip(out["scan"], out["tree"]):
+        np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -390,3 +403,17 @@ def test_lead_plans_the_first_misses_with_a_var_then_continues_the_matches():
         with pytest.raises(DataError, match="'lead' is 3 but the lead VAR's arrays"):
             load_forecaster(pathlib.Path(tmp) / "bad.npz")
     assert not hasattr(plain, "lead_coef_") or plain.lead_coef_ is None
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("lead", [0, 3])
+def test_a_plan_made_in_parts_equals_the_whole_plan_bit_for_bit(engine, lead):
+    segments = pick_and_place(6, seed=19)
+    model = MotionMatch(k=8, lead=lead).fit(segments[:5])
+    model.query_engine = engine
+    window = segments[5][95:100]
+    whole, whole_spread = model._plan(window, 60)
+    for start, count in ((0, 2), (1, 1), (2, 3), (3, 8), (5, 20), (40, 20)):
+        part, spread = model._plan_part(window, start, count)
+        np.testing.assert_array_equal(part, whole[start:start + count])
+        np.testing.assert_array_equal(spread, whole_spread[start:start + count])

@@ -181,3 +181,86 @@ def test_grow_calibration_sees_the_grown_index_and_scores_better_on_a_drift():
         grown.calibration.note, fixed.calibration.note)
     with pytest.raises(ConfigError, match="'grow' is True but VAR has no growing index"):
         calibrate(VAR(lags=5).fit(train), validation, grow=True, **options)
+
+
+def test_the_stream_makes_a_long_plan_a_part_at_a_time():
+    from foreco.recovery.stream import PLAN_PARTS
+
+    segments = pick_and_place(7, seed=23)
+    model = MotionMatch(k=8, lead=2).fit(segments[:6])
+    made = []
+    original = model._plan_part
+    model._plan_part = lambda window, start, count: (made.append((start, count)),
+                                                     original(window, start, count))[1]
+    q = segments[6]
+    delays = np.zeros(len(q))
+    delays[100:190] = np.inf
+    fade = Fade(after=150, hold_after=160, stop_after=200, factor=0.5, coast=True,
+                guard_acceleration=1e6)
+    result = simulate_detailed(q, delays, model, 0.0, period_s=PERIOD, engine="python",
+                               policy=RecoveryPolicy(fade=fade))
+    # 90 misses of a 200-row plan: parts of 8, 16, 32, 32, 32 rows as the burst reaches them
+    # (rows 0 .. 119 made, not 200)
+    assert made == [(0, PLAN_PARTS[0]), (8, 16), (24, 32), (56, 32), (88, 32)]
+    model._plan_part = original
+    np.testing.assert_array_equal(result.executed[100:190], model.plan(q[:100], 200)[:90])
+
+
+def _core_run(model, q, policy, missed, prepare: bool, late: dict | None = None):
+    """A RecoveryCore fed ``q`` on time except ``missed``, calling ``prepare()`` between
+    ticks as the agent does; ``late``: slot -> arrival time of a command that comes late.
+    Returns the executed commands and the prepare() results."""
+    core = RecoveryCore(model, PERIOD, PERIOD, initial=q[0], policy=policy)
+    executed, prepared = [], []
+    for slot in range(len(q)):
+        if not missed[slot]:
+            core.on_command(slot, q[slot], slot * PERIOD + 0.5 * PERIOD)
+        for seq, when in (late or {}).items():
+            if slot * PERIOD < when <= (slot + 1) * PERIOD:
+                core.on_command(seq, q[seq], when)
+        executed.append(core.tick(slot)[0])
+        if prepare:
+            prepared.append((core.prepare(), core.prepare()))
+    return np.array(executed), prepared
+
+
+def test_a_plan_prepared_between_ticks_is_the_one_the_first_miss_executes():
+    segments = pick_and_place(7, seed=24)
+    model = MotionMatch(k=8, lead=2).fit(segments[:6])
+    q = segments[6][:200]
+    missed = np.zeros(len(q), dtype=bool)
+    missed[120:160] = True
+    fade = Fade(after=30, hold_after=35, stop_after=50, factor=0.8, coast=True,
+                guard_acceleration=1e6, spread_limit=0.02)
+    policy = RecoveryPolicy(fade=fade)
+    plain, _ = _core_run(model, q, policy, missed, prepare=False)
+    made = []
+    original = model._plan_part
+    model._plan_part = lambda w, start, count: (made.append(start), original(w, start, count))[1]
+    try:
+        ahead, prepared = _core_run(model, q, policy, missed, prepare=True)
+    finally:
+        model._plan_part = original
+    np.testing.assert_array_equal(ahead, plain)          # the same commands, bit for bit
+    # once per on-time slot from R on (a second call does nothing), none inside the burst
+    assert [p for p, _ in prepared[:5]] == [False] * 4 + [True]
+    assert all(p for p, _ in prepared[4:120]) and not any(again for _, again in prepared)
+    assert not any(p for p, _ in prepared[120:159])
+    # the first miss made no plan rows of its own: only the prepared ones (116 slots x the
+    # first part, starting at row 0) and the burst's later parts
+    assert made.count(0) == len(range(4, 120)) + sum(p for p, _ in prepared[160:])
+
+
+def test_a_prepared_plan_is_not_used_when_a_late_command_changed_the_window():
+    segments = pick_and_place(7, seed=25)
+    # lead: its VAR reads every row of the window (the matches' key only the first and last)
+    model = MotionMatch(k=8, lead=3).fit(segments[:6])
+    q = segments[6][:160]
+    missed = np.zeros(len(q), dtype=bool)
+    missed[98] = True                      # lost, then arrives late (resync rewrites it)...
+    missed[100:130] = True                 # ...after the plan for slot 100 was prepared
+    late = {98: 100.5 * PERIOD}   # after slot 99 ticked (and the plan was prepared)
+    policy = RecoveryPolicy(resync=True)
+    plain, _ = _core_run(model, q, policy, missed, prepare=False, late=late)
+    ahead, _ = _core_run(model, q, policy, missed, prepare=True, late=late)
+    np.testing.assert_array_equal(ahead, plain)

@@ -557,3 +557,21 @@ def test_the_fast_tick_still_refuses_plans_and_spread_limits():
     assert fast_refusal(model("var", 3), RecoveryPolicy(fade=Fade())) is None
     core = RecoveryCore(motion_match(), PERIOD, initial=MOTION[0], policy=policy)
     assert core.engine == "stream"
+
+
+@pytest.mark.parametrize("search", ["scan", "tree"])
+def test_the_kernel_plans_with_either_compiled_search(search):
+    """The compiled search scans every key for a small index and walks the tree for a large
+    one (``brute_force_entries``): the kernel passes either to the plan, as the stream does."""
+    from foreco.forecast import MotionMatch
+
+    forecaster = MotionMatch(k=8, lead=2).fit(_pick_and_place(8, seed=6))
+    if search == "tree":
+        forecaster.brute_force_entries = 0
+    assert (forecaster._plan_arrays()[5].shape[0] > 0) == (search == "scan")
+    rng = np.random.default_rng(3)
+    delays = lossy_delays(rng, len(MOTION), PERIOD, 0.2, bursts=3, longest=40, gap=2)
+    fade = Fade(after=30, hold_after=40, stop_after=60, factor=0.9, coast=True,
+                guard_acceleration=20.0, spread_limit=0.013)
+    run_three(MOTION, delays, forecaster, PERIOD,
+              RecoveryPolicy(fade=fade, limits=MOTION_LIMITS[0]))

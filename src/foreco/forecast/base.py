@@ -481,6 +481,13 @@ class Forecaster:
         """:meth:`plan_with_spread` from a validated (R, d) window."""
         return self._predict_steps(window, steps), self.burst_spread(steps)
 
+    def _plan_part(self, window: np.ndarray, start: int, count: int
+                   ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Rows ``start`` .. ``start + count - 1`` of :meth:`_plan` (the recovery rule makes a
+        long plan a part at a time; a model whose rows cost the same made alone overrides)."""
+        plan, spread = self._plan(window, start + count)
+        return plan[start:], None if spread is None else spread[start:]
+
     def burst_spread(self, steps: int) -> np.ndarray | None:
         """The spread (steps, d) of a chain after 1 .. ``steps`` misses when it does not
         depend on the history (VAR's), else None (the default)."""

@@ -138,6 +138,9 @@ class MotionMatch(Forecaster):
 
     #: ``"auto"`` (numba when installed), ``"numba"`` or ``"scipy"``: see the module notes
     query_engine: str = "auto"
+    #: the compiled search scans every key (exhaustive, vectorised) instead of walking the
+    #: tree when the index holds at most this many key entries (windows x key size)
+    brute_force_entries: int = 400_000
 
     def __init__(self, lags: int = 5, k: int = 16, eps: float = 1e-9,
                  recent: int | None = None, lead: int = 0) -> None:
@@ -307,9 +310,11 @@ class MotionMatch(Forecaster):
         if self._flat is None:
             order = self._tree.indices
             nodes = _flatten(self._tree)
-            self._flat = (self._inverse, int(self.lags), int(self.k), float(self.eps),
-                          np.ascontiguousarray(self._tree.data[order]),
-                          np.ascontiguousarray(self._moves[order]), *nodes)
+            keys = np.ascontiguousarray(self._tree.data[order])
+            brute = keys.size <= self.brute_force_entries
+            keys_t = np.ascontiguousarray(keys.T) if brute else np.empty((0, 0))
+            self._flat = (self._inverse, int(self.lags), int(self.k), float(self.eps), keys,
+                          keys_t, np.ascontiguousarray(self._moves[order]), *nodes)
         return self._flat
 
     def _plan_arrays(self) -> tuple | None:
@@ -319,7 +324,7 @@ class MotionMatch(Forecaster):
         if flat is None:
             return None
         if self._follow_arrays is None:
-            inverse, lags, k, eps, keys, _moves, *nodes = flat
+            inverse, lags, k, eps, keys, keys_t, _moves, *nodes = flat
             d = self.n_features_
             if self.lead:
                 weights_t, intercept = self._lead_form
@@ -327,7 +332,7 @@ class MotionMatch(Forecaster):
                                else np.ascontiguousarray(self._lead_spread))
             else:
                 weights_t, intercept, lead_spread = np.zeros((1, d)), np.zeros(d), np.zeros((0, d))
-            self._follow_arrays = (inverse, lags, k, eps, keys, *nodes,
+            self._follow_arrays = (inverse, lags, k, eps, keys, keys_t, *nodes,
                                    np.ascontiguousarray(self._tree.indices, dtype=np.int64),
                                    self.last_, self.stop_, self.commands_, int(self.lead),
                                    weights_t, intercept, lead_spread)
@@ -382,11 +387,22 @@ class MotionMatch(Forecaster):
     def _plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The followed neighbours' futures (the module notes) and their weighted spread,
         after the lead VAR's chain for the first ``lead`` misses."""
+        return self._plan_part(window, 0, steps)
+
+    def _plan_part(self, window: np.ndarray, start: int, count: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``start`` .. ``start + count - 1`` of ``_plan(window, ...)`` (a row does not
+        depend on how many are made; compiled, only these rows are computed)."""
         arrays = self._plan_arrays()
         if arrays is not None:     # compiled: the search, the futures and the lead in one call
-            plan, spread = np.empty((steps, window.shape[1])), np.empty((steps, window.shape[1]))
-            _numba_follow()(np.ascontiguousarray(window)[None], *arrays, plan, spread)
+            plan, spread = np.empty((count, window.shape[1])), np.empty((count, window.shape[1]))
+            _numba_follow()(np.ascontiguousarray(window)[None], *arrays, int(start), plan, spread)
             return plan, spread
+        plan, spread = self._numpy_plan(window, start + count)
+        return plan[start:], spread[start:]
+
+    def _numpy_plan(self, window: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The plan by numpy (no compiled plan: the ``"scipy"`` engine, or numba missing)."""
         plan, spread = self._follow_plan(window, steps)
         if not self.lead:
             return plan, spread
@@ -417,7 +433,7 @@ class MotionMatch(Forecaster):
         else:
             n, k = len(windows), int(self.k)
             dist, index = np.empty((n, k)), np.empty((n, k), dtype=np.int64)
-            _numba_nearest()(windows, *flat[:3], flat[4], *flat[6:], dist, index)
+            _numba_nearest()(windows, *flat[:3], flat[4], flat[5], *flat[7:], dist, index)
             index = self._tree.indices[index]      # leaf order -> window number
         weight = 1.0 / (dist + self.eps)
         # sequential sums (cumsum): the same bits for one window as for many
@@ -538,25 +554,59 @@ def _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which
         stack_bound[top] = bound
 
 
-def _nearest_rows(windows, inverse, lags, k, keys, dims, splits, lesser,  # noqa: ANN001
+def _scan(key, k, keys_t, squared, best, which):  # noqa: ANN001
+    """Exhaustive k-nearest search of ``key`` over ``keys_t`` (F, N), the keys transposed: the
+    squared distances of all N keys (each summed over the F entries in order, as
+    :func:`_search` sums them), a vectorisable pass per entry, then the k smallest in key
+    order (the first of equal distances kept first)."""
+    size, n = keys_t.shape
+    for p in range(n):
+        squared[p] = 0.0
+    for m in range(size):
+        value = key[m]
+        column = keys_t[m]
+        for p in range(n):
+            diff = value - column[p]
+            squared[p] += diff * diff
+    for m in range(k):
+        best[m] = np.inf
+        which[m] = -1
+    for p in range(n):
+        dist2 = squared[p]
+        if dist2 < best[k - 1]:
+            slot = k - 1
+            while slot > 0 and best[slot - 1] > dist2:
+                best[slot] = best[slot - 1]
+                which[slot] = which[slot - 1]
+                slot -= 1
+            best[slot] = dist2
+            which[slot] = p
+
+
+def _nearest_rows(windows, inverse, lags, k, keys, keys_t, dims, splits, lesser,  # noqa: ANN001
                   greater, start, end, dist, index):
-    """Distances (N, k) and leaf-order rows (N, k) of each window's k nearest keys."""
+    """Distances (N, k) and leaf-order rows (N, k) of each window's k nearest keys: by an
+    exhaustive scan when ``keys_t`` (the keys transposed) is given, else by the tree."""
     key = np.empty(keys.shape[1])
     best = np.empty(k)
     which = np.empty(k, dtype=np.int64)
     stack_node = np.empty(len(dims) + 1, dtype=np.int64)
     stack_bound = np.empty(len(dims) + 1)
+    squared = np.empty(keys_t.shape[1])
     for row in range(windows.shape[0]):
         _window_key(windows, row, inverse, lags, key)
-        _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,
-                stack_node, stack_bound)
+        if keys_t.shape[0] > 0:
+            _scan(key, k, keys_t, squared, best, which)
+        else:
+            _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,
+                    stack_node, stack_bound)
         for m in range(k):
             dist[row, m] = np.sqrt(best[m])
             index[row, m] = which[m]
 
 
-def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  # noqa: ANN001
-           greater, start, end, out, spreads):
+def _match(windows, inverse, lags, k, eps, keys, keys_t, moves, dims, splits,  # noqa: ANN001
+           lesser, greater, start, end, out, spreads):
     """Compiled k-nearest forecast of each window (numba source; see the module notes).
 
     ``keys``/``moves`` are in the tree's leaf order. For each window: the k nearest keys
@@ -567,8 +617,8 @@ def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  #
     n, d = windows.shape[0], windows.shape[2]
     dist = np.empty((n, k))
     which = np.empty((n, k), dtype=np.int64)
-    _nearest_rows(windows, inverse, lags, k, keys, dims, splits, lesser, greater, start, end,
-                  dist, which)
+    _nearest_rows(windows, inverse, lags, k, keys, keys_t, dims, splits, lesser, greater, start,
+                  end, dist, which)
     weight = np.empty(k)
     for row in range(n):
         total = 0.0
@@ -590,10 +640,11 @@ def _match(windows, inverse, lags, k, eps, keys, moves, dims, splits, lesser,  #
                 spreads[row, j] = np.sqrt(var)
 
 
-def _follow(windows, inverse, lags, k, eps, keys, dims, splits, lesser, greater,  # noqa: ANN001
-            start, end, order, last, stop, commands, lead, lead_weights_t, lead_intercept,
-            lead_spread, plan, spread):
-    """Compiled plan of ``windows[0]`` (numba source; the module notes, "Plan").
+def _follow(windows, inverse, lags, k, eps, keys, keys_t, dims, splits, lesser,  # noqa: ANN001
+            greater, start, end, order, last, stop, commands, lead, lead_weights_t, lead_intercept,
+            lead_spread, first_step, plan, spread):
+    """Compiled plan of ``windows[0]``, its rows ``first_step`` .. ``first_step + len(plan) - 1``
+    (numba source; the module notes, "Plan").
 
     The k nearest keys (:func:`_nearest_rows`, leaf order; ``order`` maps them to window
     numbers), their inverse-distance weights, then per step h = 1 .. len(plan) the weighted
@@ -608,8 +659,8 @@ def _follow(windows, inverse, lags, k, eps, keys, dims, splits, lesser, greater,
     d = windows.shape[2]
     dist = np.empty((1, k))
     which = np.empty((1, k), dtype=np.int64)
-    _nearest_rows(windows, inverse, lags, k, keys, dims, splits, lesser, greater, start, end,
-                  dist, which)
+    _nearest_rows(windows, inverse, lags, k, keys, keys_t, dims, splits, lesser, greater, start,
+                  end, dist, which)
     weight = np.empty(k)
     total = 0.0
     for m in range(k):
@@ -629,35 +680,44 @@ def _follow(windows, inverse, lags, k, eps, keys, dims, splits, lesser, greater,
         for j in range(d):
             base[m, j] = commands[last[w], j]
     move = np.empty((k, d))
-    mean = np.empty(d)
-    var = np.empty(d)
     for h in range(plan.shape[0]):
-        for j in range(d):
-            mean[j] = 0.0
-            var[j] = 0.0
-        for m in range(k):
-            row = min(first[m] + h + 1, final[m])
-            for j in range(d):
-                move[m, j] = commands[row, j] - base[m, j]
-                mean[j] += weight[m] * move[m, j]
-        for m in range(k):
-            for j in range(d):
-                dev = move[m, j] - mean[j]
-                var[j] += weight[m] * dev * dev
-        for j in range(d):
-            plan[h, j] = windows[0, lags - 1, j] + mean[j]
-            spread[h, j] = np.sqrt(var[j])
+        _follow_row(windows, lags, commands, weight, first, final, base, move, first_step + h,
+                    plan[h], spread[h])
     if lead > 0:
-        _hand_over(windows, lags, lead, lead_weights_t, lead_intercept, lead_spread, plan,
-                   spread)
+        _hand_over(windows, lags, lead, lead_weights_t, lead_intercept, lead_spread, first_step,
+                   plan, spread, weight, first, final, base, move, commands)
 
 
-def _hand_over(windows, lags, lead, weights_t, intercept, lead_spread, plan,  # noqa: ANN001
-               spread):
-    """:func:`lead_handover` in place (numba source, the same operations in the same order):
-    the chain's lag sum ``acc = intercept[j]; acc += weights_t[m, j] * window[m]``."""
+def _follow_row(windows, lags, commands, weight, first, final, base, move, h,  # noqa: ANN001
+                row_out, spread_out):
+    """Row ``h`` (0: the first miss) of the followed futures: the weighted mean move and its
+    weighted standard deviation, per joint."""
+    k, d = move.shape
+    for j in range(d):
+        row_out[j] = 0.0
+        spread_out[j] = 0.0
+    for m in range(k):
+        row = min(first[m] + h + 1, final[m])
+        for j in range(d):
+            move[m, j] = commands[row, j] - base[m, j]
+            row_out[j] += weight[m] * move[m, j]
+    for m in range(k):
+        for j in range(d):
+            dev = move[m, j] - row_out[j]
+            spread_out[j] += weight[m] * dev * dev
+    for j in range(d):
+        row_out[j] = windows[0, lags - 1, j] + row_out[j]
+        spread_out[j] = np.sqrt(spread_out[j])
+
+
+def _hand_over(windows, lags, lead, weights_t, intercept, lead_spread, first_step,  # noqa: ANN001
+               plan, spread, weight, first, final, base, move, commands):
+    """:func:`lead_handover` in place on rows ``first_step ..`` (numba source, the same
+    operations in the same order): the chain's lag sum ``acc = intercept[j]; acc +=
+    weights_t[m, j] * window[m]``; a row past the chain continues from the chain's last row by
+    the followed futures' move since row ``a - 1`` (made again here if not in ``plan``)."""
     steps, d = plan.shape
-    a = min(lead, steps)
+    a = min(lead, first_step + steps)
     buffer = np.empty((lags, d))
     for r in range(lags):
         for j in range(d):
@@ -675,14 +735,23 @@ def _hand_over(windows, lags, lead, weights_t, intercept, lead_spread, plan,  # 
                 buffer[r, j] = buffer[r + 1, j]
         for j in range(d):
             buffer[lags - 1, j] = chain[h, j]
-    for h in range(a, steps):
+    pivot = np.empty(d)            # the followed futures' row a - 1
+    if a - 1 >= first_step:
         for j in range(d):
-            plan[h, j] = chain[a - 1, j] + (plan[h, j] - plan[a - 1, j])
-    for h in range(a):
+            pivot[j] = plan[a - 1 - first_step, j]
+    else:
+        unused = np.empty(d)
+        _follow_row(windows, lags, commands, weight, first, final, base, move, a - 1, pivot,
+                    unused)
+    for h in range(steps):
+        hh = first_step + h
         for j in range(d):
-            plan[h, j] = chain[h, j]
-            if lead_spread.shape[0] >= a:
-                spread[h, j] = lead_spread[h, j]
+            if hh >= a:
+                plan[h, j] = chain[a - 1, j] + (plan[h, j] - pivot[j])
+            else:
+                plan[h, j] = chain[hh, j]
+                if lead_spread.shape[0] >= a:
+                    spread[h, j] = lead_spread[hh, j]
 
 
 def _compiled() -> Any:
@@ -693,11 +762,12 @@ def _compiled() -> Any:
         return None
     from foreco.jit import njit_cached, rebind
 
-    key, search = njit_cached(_window_key), njit_cached(_search)
-    nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search))
+    key, search, scan = njit_cached(_window_key), njit_cached(_search), njit_cached(_scan)
+    nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search, _scan=scan))
     match = njit_cached(rebind(_match, _nearest_rows=nearest))
-    follow = njit_cached(rebind(_follow, _nearest_rows=nearest,
-                                _hand_over=njit_cached(_hand_over)))
+    row = njit_cached(_follow_row)
+    follow = njit_cached(rebind(_follow, _nearest_rows=nearest, _follow_row=row,
+                                _hand_over=njit_cached(rebind(_hand_over, _follow_row=row))))
     return match, nearest, follow
 
 

@@ -611,6 +611,13 @@ class RecoveryCore:
             self._last_status = _STATUSES[code]
         return fast.out.copy(), self._last_status
 
+    def prepare(self) -> bool:
+        """Work that the next slot may need, done now (call it between ticks, while waiting):
+        a planning forecaster's plan for a burst that the next slot would start
+        (:meth:`~foreco.recovery.stream.RecoveryStream.prepare_plan`). True if anything was
+        done; False on the compiled path or when there is nothing to do (cheap to call)."""
+        return self._stream is not None and self._stream.prepare_plan()
+
     def _execute_slot(self, slot: int) -> None:
         if self._late:
             self._apply_late(slot)

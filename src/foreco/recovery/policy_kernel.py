@@ -321,7 +321,7 @@ def _implausible(proposal, history, h, slot, lags, limit, guard_window):  # noqa
     return False
 
 
-def _make_plan(history, h, window, inverse, lags, k, eps, keys,  # noqa: ANN001, ANN202
+def _make_plan(history, h, window, inverse, lags, k, eps, keys, keys_t,  # noqa: ANN001, ANN202
                dims, splits, lesser, greater, start, end, order, last, stop, commands, lead,
                lead_weights_t, lead_intercept, lead_spread, plan, spread):
     """``RecoveryStream._make_plan``: the planning forecaster's plan and spread (``plan``,
@@ -330,9 +330,9 @@ def _make_plan(history, h, window, inverse, lags, k, eps, keys,  # noqa: ANN001,
     for r in range(lags):
         for j in range(window.shape[2]):
             window[0, r, j] = history[h - lags + r, j]
-    _follow(window, inverse, lags, k, eps, keys, dims, splits, lesser, greater, start, end,
-            order, last, stop, commands, lead, lead_weights_t, lead_intercept, lead_spread,
-            plan, spread)
+    _follow(window, inverse, lags, k, eps, keys, keys_t, dims, splits, lesser, greater, start,
+            end, order, last, stop, commands, lead, lead_weights_t, lead_intercept, lead_spread,
+            0, plan, spread)
 
 
 def _misses_ahead(missed, i, steps):  # noqa: ANN001, ANN202
@@ -370,7 +370,7 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                      speed_limit, coast, guard_window,
                      limits, lower, upper, vmax, a_step, u, far, period,
                      plans, plan_steps, spread_limit, chain_after,
-                     p_inverse, p_lags, p_k, p_eps, p_keys, p_dims, p_splits, p_lesser,
+                     p_inverse, p_lags, p_k, p_eps, p_keys, p_keys_t, p_dims, p_splits, p_lesser,
                      p_greater, p_start, p_end, p_order, p_last, p_stop, p_train,
                      p_lead, p_lead_w, p_lead_b, p_lead_spread,
                      executed, history, status, counters):
@@ -480,7 +480,7 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                     plan = np.empty((rows, d))
                     plan_spread = np.empty((rows, d))
                     _make_plan(history, h, window, p_inverse, p_lags, p_k, p_eps, p_keys,
-                               p_dims, p_splits, p_lesser, p_greater, p_start, p_end, p_order,
+                               p_keys_t, p_dims, p_splits, p_lesser, p_greater, p_start, p_end, p_order,
                                p_last, p_stop, p_train, p_lead, p_lead_w, p_lead_b,
                                p_lead_spread, plan, plan_spread)
                     planned = True
@@ -510,9 +510,10 @@ def _policy_recovery(q, missed, weights, intercept, lags, is_hold,  # noqa: ANN0
                             plan = np.empty((rows, d))
                             plan_spread = np.empty((rows, d))
                             _make_plan(history, h, window, p_inverse, p_lags, p_k, p_eps,
-                                       p_keys, p_dims, p_splits, p_lesser, p_greater, p_start,
-                                       p_end, p_order, p_last, p_stop, p_train, p_lead,
-                                       p_lead_w, p_lead_b, p_lead_spread, plan, plan_spread)
+                                       p_keys, p_keys_t, p_dims, p_splits, p_lesser,
+                                       p_greater, p_start, p_end, p_order, p_last, p_stop,
+                                       p_train, p_lead, p_lead_w, p_lead_b, p_lead_spread,
+                                       plan, plan_spread)
                             planned = True
                             origin = i
                             ahead = 0
@@ -623,11 +624,11 @@ def _numba_kernel() -> Any:
 
 
 #: :func:`_follow`'s argument types, in order (after the window): see ``_plan_arrays()``
-_FOLLOW_TYPES = (np.float64, int, int, float, np.float64, np.int64, np.float64, np.int64,
+_FOLLOW_TYPES = (np.float64, int, int, float, np.float64, np.float64, np.int64, np.float64, np.int64,
                  np.int64, np.int64, np.int64, np.int64, np.int64, np.int64, np.float64,
                  int, np.float64, np.float64, np.float64)
 #: stand-ins of the same types for a forecaster that does not plan (never read)
-_NO_PLAN = (np.ones(1), 1, 1, 1.0, np.zeros((1, 1)), np.zeros(1, np.int64), np.zeros(1),
+_NO_PLAN = (np.ones(1), 1, 1, 1.0, np.zeros((1, 1)), np.zeros((0, 0)), np.zeros(1, np.int64), np.zeros(1),
             *(np.zeros(1, np.int64) for _ in range(7)), np.zeros((1, 1)),
             0, np.zeros((1, 1)), np.zeros(1), np.zeros((0, 1)))
 

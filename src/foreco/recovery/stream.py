@@ -27,7 +27,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -41,6 +41,36 @@ from foreco.recovery.stability import stabilised_form
 
 #: plan length of a planning forecaster without fade's horizon to bound the burst (slots)
 PLAN_STEPS = 256
+#: rows of a plan made at a time: the first at the burst's first miss, the next as the burst
+#: reaches them (so no slot pays for a whole long plan; a row does not depend on how many are
+#: made, so the executed commands are those of the whole plan)
+PLAN_PARTS = (8, 16, 32)
+
+
+class _Plan:
+    """A planning forecaster's plan from one window, ``steps`` rows long, made a part at a
+    time (:data:`PLAN_PARTS`, then the last size again) as :meth:`row` asks for them."""
+
+    def __init__(self, forecaster: Any, window: np.ndarray, steps: int) -> None:
+        self._forecaster, self.window, self.steps = forecaster, window, steps
+        self._rows = np.empty((steps, window.shape[1]))
+        self._spread: np.ndarray | None = None
+        self._made = 0
+        self._part = 0
+
+    def row(self, h: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """Row ``h`` (0: the first miss) and its spread (None: the forecaster gives none)."""
+        while h >= self._made:
+            count = min(PLAN_PARTS[min(self._part, len(PLAN_PARTS) - 1)], self.steps - self._made)
+            rows, spread = self._forecaster._plan_part(self.window, self._made, count)
+            self._rows[self._made:self._made + count] = rows
+            if spread is not None:
+                if self._spread is None:
+                    self._spread = np.empty_like(self._rows)
+                self._spread[self._made:self._made + count] = spread
+            self._made += count
+            self._part += 1
+        return self._rows[h], None if self._spread is None else self._spread[h]
 
 
 class Status(IntEnum):
@@ -148,9 +178,14 @@ class RecoveryStream:
         # made again from the window if a burst outlasts it
         self._plans = bool(forecaster.plans) and not forecaster.online
         self._plan_steps = PLAN_STEPS if policy.fade is None else policy.fade.stop_after
-        self._plan: np.ndarray | None = None
-        self._plan_spread: np.ndarray | None = None
+        self._plan: _Plan | None = None
         self._plan_origin = 0
+        # the burst's first plan, whose spread is read up to the burst's depth for
+        # fade.spread_limit (None: not reading), and the rows read so far
+        self._scanned_plan: _Plan | None = None
+        self._scanned = 0
+        # (slot count, plan) made ahead of a miss by prepare_plan, while the agent waits
+        self._prepared: tuple[int, _Plan] | None = None
         # a chain whose spread does not depend on the history (VAR): its table, once
         self._chain_spread = (None if self._plans or self._is_hold or forecaster.online
                               else forecaster.burst_spread(self._plan_steps))
@@ -336,6 +371,8 @@ class RecoveryStream:
         fade = self.policy.fade
         if burst == 1:
             self._start_burst()
+        if self._scanned_plan is not None:
+            self._scan_spread(burst)
         after = self._fade_after(fade)
         if fade is not None and fade.coast and self._approaching() \
                 and (burst > after or self._diverged):
@@ -365,20 +402,61 @@ class RecoveryStream:
     def _start_burst(self) -> None:
         """At a burst's first miss: make the plan of a planning forecaster, and find the
         depth at which the spread passes ``fade.spread_limit`` (None: it does not)."""
-        self._plan, self._spread_after = None, None
-        spread = self._chain_spread
+        self._plan, self._spread_after, self._scanned_plan = None, None, None
+        fade = self.policy.fade
+        limit = None if fade is None else fade.spread_limit
         if self._plans and not self._is_hold and self._count >= self._lags \
                 and self._piggyback_for(self._count) is None:
             self._make_plan()
-            spread = self._plan_spread
-        fade = self.policy.fade
-        if fade is not None and fade.spread_limit is not None and spread is not None:
-            wide = np.flatnonzero(np.max(spread, axis=1) > fade.spread_limit)
+            if limit is not None:      # read its spread as the burst deepens (_scan_spread)
+                self._scanned_plan, self._scanned = self._plan, 0
+        elif limit is not None and self._chain_spread is not None:
+            wide = np.flatnonzero(np.max(self._chain_spread, axis=1) > limit)
             if len(wide):
                 self._spread_after = int(wide[0])  # misses before the first wide one
 
+    def _scan_spread(self, burst: int) -> None:
+        """Find the first row of the burst's first plan whose spread (largest joint) passes
+        ``fade.spread_limit``, among its rows 0 .. burst - 1: what decides the burst-th miss
+        (fade starts there, as if the whole plan had been read at the first miss)."""
+        plan, limit = self._scanned_plan, self.policy.fade.spread_limit
+        while self._scanned < min(burst, plan.steps):
+            spread = plan.row(self._scanned)[1]
+            if spread is None:              # a plan without a spread: no limit applies
+                self._scanned_plan = None
+                return
+            if np.max(spread) > limit:
+                self._spread_after = self._scanned  # misses before the first wide one
+                self._scanned_plan = None
+                return
+            self._scanned += 1
+        if self._scanned >= plan.steps:
+            self._scanned_plan = None
+
+    def prepare_plan(self) -> bool:
+        """Make now the first part of the plan that the next slot would start if it is missed
+        (a planning forecaster, after an on-time slot, once per slot); True if one was made.
+
+        The agent calls this while it waits for the next slot, so a burst's first miss finds
+        its plan made: the same plan (it is used only if the window is still the same at the
+        miss), off the tick's critical path."""
+        if not self._plans or self._is_hold or self.counters.current_burst \
+                or self._count < self._lags:
+            return False
+        if self._prepared is not None and self._prepared[0] == self._count:
+            return False
+        plan = _Plan(self.forecaster, self._window().copy(), self._plan_steps)
+        plan.row(0)
+        self._prepared = (self._count, plan)
+        return True
+
     def _make_plan(self) -> None:
-        self._plan, self._plan_spread = self.forecaster._plan(self._window(), self._plan_steps)
+        window, prepared, self._prepared = self._window(), self._prepared, None
+        if prepared is not None and prepared[0] == self._count \
+                and np.array_equal(prepared[1].window, window):
+            self._plan = prepared[1]
+        else:   # a copy: the window is a view of the history ring, which the burst overwrites
+            self._plan = _Plan(self.forecaster, window.copy(), self._plan_steps)
         self._plan_origin = self._count
 
     def _fade_after(self, fade) -> int:  # noqa: ANN001
@@ -449,12 +527,13 @@ class RecoveryStream:
             return self._executed[0].copy(), Status.HOLD
         if self._plans:
             ahead = self._count - self._plan_origin
-            if self._plan is None or ahead >= len(self._plan):
+            if self._plan is None or ahead >= self._plan.steps:
                 self._make_plan()   # a burst that began before R commands, or outlasted it
                 ahead = 0
-            if self._plan_spread is not None:
-                self._slot_spread = self._plan_spread[ahead]
-            return self._plan[ahead].copy(), Status.FORECAST
+            row, spread = self._plan.row(ahead)
+            if spread is not None:
+                self._slot_spread = spread
+            return row.copy(), Status.FORECAST
         if self._chain_spread is not None:
             depth = self.counters.current_burst
             if depth < len(self._chain_spread):

@@ -234,6 +234,8 @@ class Agent:
                 timeout = min(due - now, 100_000_000) / 1e9
             else:
                 timeout = 0.1
+            if self._core is not None and self._core.prepare():
+                continue  # a plan made ahead of a miss: read the clock again before waiting
             # ahead of the next slot: the next tick's processing delay counts from here
             marks.clear()
             marks.append((now, thread_time_ns()))
