@@ -81,7 +81,8 @@ def calibrated(train: list, validation: list, test: list, horizon_s: float, robo
 
     options = dict(robot=robot, horizon_s=horizon_s)
     var_policy = calibrate(VAR(lags=5).fit(train), validation, **options)
-    fixed = {f"MotionMatch(k={k})": MotionMatch(lags=5, k=k).fit(train) for k in KS}
+    fixed = {f"MotionMatch(k={k}, lead=0)": MotionMatch(lags=5, k=k, lead=0).fit(train)
+             for k in KS}
     fixed_name, fixed_policy = calibrate_among(fixed, validation, **options)
     growing = {f"MotionMatch(k={k}, recent={r}, lead={a})":
                MotionMatch(lags=5, k=k, recent=r, lead=a).fit(train)

@@ -36,7 +36,7 @@ def main() -> None:
     train, test = episodes[:n], [e.q for e in episodes[n:]]
     models = {"Hold": Hold().fit(train), "VAR(5)": VAR(lags=5).fit(train)}
     for k in (1, 8, 32):
-        models[f"MotionMatch(k={k})"] = MotionMatch(lags=5, k=k).fit(train)
+        models[f"MotionMatch(k={k}, lead=0)"] = MotionMatch(lags=5, k=k, lead=0).fit(train)
     print(f"{len(train)} training episodes ({sum(len(e.q) for e in train)} commands), "
           f"{len(test)} test episodes ({sum(map(len, test))} commands), {episodes[0].period_s * 1e3:.1f} "
           f"ms period, joints {list(episodes[0].joint_names)}; {args.bursts} bursts per length, "

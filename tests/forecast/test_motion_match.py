@@ -47,7 +47,7 @@ def chained_error(model, segment: np.ndarray, start: int, misses: int) -> float:
 def test_registered_and_made_by_name():
     model = make_forecaster("motionmatch", k=3)
     assert isinstance(model, MotionMatch) and model.get_params() == {
-        "lags": 5, "k": 3, "eps": 1e-9, "recent": None, "lead": 0}
+        "lags": 5, "k": 3, "eps": 1e-9, "recent": None, "lead": 4}
 
 
 def planned_error(model, segment: np.ndarray, start: int, misses: int) -> float:
@@ -61,7 +61,7 @@ def test_plan_over_a_long_burst_beats_hold_var_and_its_own_chain(misses):
     # when the operator moves on
     segments = pick_and_place(7, dwell=0)
     train, test = segments[:6], segments[6]
-    models = {"mm": MotionMatch().fit(train), "hold": Hold().fit(train),
+    models = {"mm": MotionMatch(lead=0).fit(train), "hold": Hold().fit(train),
               "var": VAR(lags=5).fit(train)}
     errors = {name: [] for name in (*models, "mm chain")}
     for start in (20, 50, 80, 110):  # inside the held-out segment's motions
@@ -84,7 +84,7 @@ def test_never_reads_across_a_segment_end():
     ramp = np.linspace(0.0, 1.0, 101)[:, None] * np.ones((1, 2))
     held = np.full((40, 2), 5.0)
     for k in (1, 4):
-        model = MotionMatch(lags=3, k=k).fit([ramp, held])
+        model = MotionMatch(lags=3, k=k, lead=0).fit([ramp, held])
         assert np.all(model.last_ + 1 < model.stop_)
         assert model.stop_.max() <= len(model.commands_)
         # A's last window (rows 98..100) has no future in A: it is not indexed
@@ -97,7 +97,7 @@ def test_never_reads_across_a_segment_end():
 @pytest.mark.parametrize("engine", ENGINES)
 def test_one_step_form_equals_the_batch_form(engine):
     segments = pick_and_place(6, seed=3)
-    model = MotionMatch().fit(segments[:5])
+    model = MotionMatch(lead=0).fit(segments[:5])
     model.query_engine = engine
     q = np.vstack([segments[5]] * 3)
     n = len(q)
@@ -132,7 +132,7 @@ def test_step_wise_core_executes_the_batch_form_plans():
     from foreco.recovery.core import RecoveryCore
 
     segments = pick_and_place(6, seed=4)
-    model = MotionMatch().fit(segments[:5])
+    model = MotionMatch(lead=0).fit(segments[:5])
     q = segments[5]
     rng = np.random.default_rng(2)
     delays = np.where(rng.random(len(q)) < 0.3, np.inf, 0.001)
@@ -162,7 +162,7 @@ def test_query_engines_agree():
     windows = np.stack([segments[5][s - 5:s] for s in range(5, len(segments[5]))])
     out = {}
     for engine, entries in (("scipy", None), ("numba", None), ("numba", 0)):
-        model = MotionMatch().fit(segments[:5])
+        model = MotionMatch(lead=0).fit(segments[:5])
         model.query_engine = engine
         if entries is not None:
             model.brute_force_entries = entries
@@ -183,7 +183,7 @@ def test_query_engines_agree():
 @pytest.mark.parametrize("engine", ENGINES)
 def test_spread(engine):
     segments = pick_and_place(6, seed=2)
-    model = MotionMatch(k=6).fit(segments[:5])
+    model = MotionMatch(k=6, lead=0).fit(segments[:5])
     model.query_engine = engine
     history = segments[5][:100]
     forecast, spread = model.predict_with_spread(history)
@@ -200,7 +200,7 @@ def test_spread(engine):
     np.testing.assert_allclose(forecast, history[-1] + mean, rtol=0, atol=1e-12)
     np.testing.assert_allclose(spread, np.sqrt(weight @ (moves - mean) ** 2), rtol=0, atol=1e-12)
     # one motion repeated without noise: every neighbour agrees on a held pose
-    still = MotionMatch(k=3).fit(np.zeros((50, 2)))
+    still = MotionMatch(k=3, lead=0).fit(np.zeros((50, 2)))
     np.testing.assert_array_equal(still.forecast_spread(np.zeros((5, 2))), np.zeros(2))
     # models without a spread say None
     from foreco.forecast import MovingAverage
@@ -213,7 +213,7 @@ def test_spread(engine):
 
 def test_exact_match_dominates():
     y = smooth_stream(600, d=3)
-    model = MotionMatch(k=8).fit(y)
+    model = MotionMatch(k=8, lead=0).fit(y)
     # a training window's forecast is its own next command (up to the other weights' 1e-9)
     np.testing.assert_allclose(model.predict(y[:300])[0], y[300], rtol=0, atol=1e-8)
 
@@ -237,15 +237,15 @@ def test_bad_parameters_name_field_and_value(kwargs, message):
 
 def test_too_little_training_data_names_k():
     with pytest.raises(ConfigError, match=r"'k' is 8 but the training data give only 3 windows"):
-        MotionMatch(lags=5, k=8).fit(smooth_stream(8))
-    model = MotionMatch(lags=5, k=3).fit(smooth_stream(8))  # 3 windows: k = 3 fits
+        MotionMatch(lags=5, k=8, lead=0).fit(smooth_stream(8))
+    model = MotionMatch(lags=5, k=3, lead=0).fit(smooth_stream(8))  # 3 windows: k = 3 fits
     assert len(model.last_) == 3
     with pytest.raises(DataError, match="at least 7 rows"):  # the contract's own check
-        MotionMatch(lags=5, k=1).fit(smooth_stream(6))
+        MotionMatch(lags=5, k=1, lead=0).fit(smooth_stream(6))
 
 
 def test_bad_query_engine():
-    model = MotionMatch(k=2).fit(smooth_stream(100))
+    model = MotionMatch(k=2, lead=0).fit(smooth_stream(100))
     model.query_engine = "faiss"
     with pytest.raises(ConfigError, match="'query_engine' must be one of"):
         model.predict(smooth_stream(100)[:10])
@@ -253,14 +253,14 @@ def test_bad_query_engine():
 
 def test_lags_one_has_no_velocity_key():
     y = smooth_stream(300, d=2)
-    model = MotionMatch(lags=1, k=2).fit(y)
+    model = MotionMatch(lags=1, k=2, lead=0).fit(y)
     assert model.scale_.shape == (2,)
     assert model.predict(y[:40], 3).shape == (3, 2)
 
 
 def test_saved_model_rebuilds_the_tree_and_refuses_a_crossing_future(tmp_path):
     segments = pick_and_place(4, seed=9)
-    model = MotionMatch(k=4).fit(segments[:3])
+    model = MotionMatch(k=4, lead=0).fit(segments[:3])
     path = model.save(tmp_path / "mm.npz")
     with np.load(path, allow_pickle=False) as archive:
         arrays = dict(archive)
@@ -290,7 +290,7 @@ def _indexing(model: MotionMatch, segments: list[np.ndarray]) -> MotionMatch:
 @pytest.mark.parametrize("engine", ENGINES)
 def test_extend_indexes_new_segments_as_a_fit_on_all_would_with_the_fits_scale(engine):
     segments = pick_and_place(8, seed=12)
-    model = MotionMatch(k=6).fit(segments[:5])
+    model = MotionMatch(k=6, lead=0).fit(segments[:5])
     scale = model.scale_.copy()
     assert model.extend(segments[5:7]) is model and model.segments_added_ == 2
     np.testing.assert_array_equal(model.scale_, scale)      # keys stay comparable
@@ -310,7 +310,7 @@ def test_extend_indexes_new_segments_as_a_fit_on_all_would_with_the_fits_scale(e
 
 def test_recent_indexes_only_the_newest_segments_at_fit_and_after_extend():
     segments = pick_and_place(7, seed=13)
-    model = MotionMatch(k=4, recent=3).fit(segments[:5])
+    model = MotionMatch(k=4, recent=3, lead=0).fit(segments[:5])
     assert [len(s) for s in model.indexed_segments()] == [len(s) for s in segments[2:5]]
     model.extend(segments[5:7])
     kept = model.indexed_segments()
@@ -329,15 +329,15 @@ def test_recent_follows_the_operators_newest_habit():
         return np.hstack([base, 0.01 * t]) + 1e-4 * rng.normal(size=(120, 2))
     old, new = [segment(+1.0) for _ in range(6)], [segment(-1.0) for _ in range(2)]
     history = segment(-1.0)[:61]   # ends on the last common pose (t = 60)
-    everyone = MotionMatch(k=8).fit(old + new)
-    newest = MotionMatch(k=8, recent=2).fit(old + new)
+    everyone = MotionMatch(k=8, lead=0).fit(old + new)
+    newest = MotionMatch(k=8, recent=2, lead=0).fit(old + new)
     assert everyone.plan(history, 30)[-1, 0] > 0          # outvoted by the old habit
     assert newest.plan(history, 30)[-1, 0] < -0.2         # follows the new one
 
 
 def test_extend_checks_its_input():
     segments = pick_and_place(4, seed=15)
-    model = MotionMatch(k=4).fit(segments[:3])
+    model = MotionMatch(k=4, lead=0).fit(segments[:3])
     with pytest.raises(DataError, match="'y' has 2 joints but MotionMatch was fitted on 3"):
         model.extend(segments[3][:, :2])
     with pytest.raises(DataError, match="NaN|finite"):
@@ -346,12 +346,12 @@ def test_extend_checks_its_input():
     model.extend(segments[3][:6])          # shorter than R + 2: adds nothing
     assert len(model.last_) == before and not hasattr(model, "segments_added_")
     with pytest.raises(Exception, match="not fitted|fit"):
-        MotionMatch().extend(segments[0])
+        MotionMatch(lead=0).extend(segments[0])
 
 
 def test_saved_model_keeps_recent_and_extends_after_load(tmp_path):
     segments = pick_and_place(6, seed=16)
-    model = MotionMatch(k=4, recent=2).fit(segments[:4])
+    model = MotionMatch(k=4, recent=2, lead=0).fit(segments[:4])
     loaded = load_forecaster(model.save(tmp_path / "mm.npz"))
     assert loaded.recent == 2
     model.extend(segments[4])
@@ -377,7 +377,7 @@ def test_compiled_plan_equals_the_numpy_form_bit_for_bit(lead):
 
 def test_lead_plans_the_first_misses_with_a_var_then_continues_the_matches():
     segments = pick_and_place(7, seed=18)
-    plain = MotionMatch(k=8).fit(segments[:6])
+    plain = MotionMatch(k=8, lead=0).fit(segments[:6])
     led = MotionMatch(k=8, lead=3).fit(segments[:6])
     var = VAR(lags=5).fit(segments[:6])
     history = segments[6][:90]

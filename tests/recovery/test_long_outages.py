@@ -61,7 +61,7 @@ def test_a_var_spread_limit_is_an_earlier_fade_start(var):
 
 def test_a_motion_match_spread_limit_fades_the_uncertain_bursts_only():
     segments = pick_and_place(7, seed=6)
-    model = MotionMatch(k=8).fit(segments[:6])
+    model = MotionMatch(k=8, lead=0).fit(segments[:6])
     q = segments[6]
     _, spread = model.plan_with_spread(q[:100], 50)
     widest = np.max(spread, axis=1)
@@ -109,7 +109,7 @@ def repeated():
 
 def test_motion_match_calibration_is_nowhere_above_hold_and_plans_long(repeated):
     train, validation = repeated
-    model = MotionMatch(k=8).fit(train)
+    model = MotionMatch(k=8, lead=0).fit(train)
     policy = calibrate(model, validation, limits=None, robot=_free_robot(3), horizon_s=2.0)
     c = policy.calibration
     chosen, hold = np.asarray(c.chosen), np.asarray(c.hold)
@@ -124,7 +124,7 @@ def test_motion_match_calibration_is_nowhere_above_hold_and_plans_long(repeated)
 def test_calibrate_among_keeps_the_lowest_score(repeated):
     train, validation = repeated
     models = {"hold": Hold().fit(train), "var": VAR(lags=5).fit(train),
-              "motionmatch": MotionMatch(k=8).fit(train)}
+              "motionmatch": MotionMatch(k=8, lead=0).fit(train)}
     options = dict(limits=None, robot=_free_robot(3), horizon_s=1.0)
     scores = {name: calibrate(m, validation, **options).calibration.score
               for name, m in models.items()}
@@ -155,12 +155,12 @@ def test_grow_plans_each_validation_segment_with_the_earlier_ones_indexed():
 
     segments = _drifting(9, seed=21)
     train, validation = segments[:5], segments[5:]
-    model = MotionMatch(k=6).fit(train)
+    model = MotionMatch(k=6, lead=0).fit(train)
     past, _, owner = _owned_windows(validation, model.lags, 30, 200)
     models = _Growth(validation, owner).models(model)
     for i in (0, 2, 3):
         window = past[np.flatnonzero(owner == i)[0]][-model.lags:]
-        by_hand = MotionMatch(k=6).fit(train)
+        by_hand = MotionMatch(k=6, lead=0).fit(train)
         for earlier in validation[:i]:
             by_hand.extend(earlier.q)
         got = models[int(np.flatnonzero(owner == i)[0])]
@@ -173,8 +173,8 @@ def test_grow_calibration_sees_the_grown_index_and_scores_better_on_a_drift():
     segments = _drifting(10, seed=22)
     train, validation = segments[:5], segments[5:]
     options = dict(limits=None, robot=_free_robot(3), horizon_s=1.0)
-    fixed = calibrate(MotionMatch(k=6).fit(train), validation, **options)
-    grown = calibrate(MotionMatch(k=6).fit(train), validation, grow=True, **options)
+    fixed = calibrate(MotionMatch(k=6, lead=0).fit(train), validation, **options)
+    grown = calibrate(MotionMatch(k=6, lead=0).fit(train), validation, grow=True, **options)
     assert "index grown segment by segment" in grown.calibration.note
     assert "grown" not in fixed.calibration.note
     assert grown.calibration.score < 0.8 * fixed.calibration.score, (

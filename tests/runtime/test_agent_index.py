@@ -22,7 +22,7 @@ PERIOD = 0.02
 def mm_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("index") / "mm.npz"
     train = [Trajectory(s, PERIOD) for s in pick_and_place(6, seed=30)]
-    MotionMatch(k=4).fit(train).save(path)
+    MotionMatch(k=4, lead=0).fit(train).save(path)
     return path
 
 
@@ -88,7 +88,7 @@ def test_the_next_session_plans_from_what_the_last_one_received(mm_file, grow):
 
 
 def test_runs_split_at_misses_and_short_runs_are_left_out():
-    model = MotionMatch(k=4).fit(pick_and_place(3, seed=32))
+    model = MotionMatch(k=4, lead=0).fit(pick_and_place(3, seed=32))
     growth = IndexGrowth(model)
     q = np.arange(60.0)[:, None] * np.ones((1, 3)) * 1e-3
     on_time = np.ones(60, dtype=bool)

@@ -109,9 +109,11 @@ class MotionMatch(Forecaster):
         segments), and the neighbours' futures then continue from its last forecast: a
         linear model is several times better than the matches over the first few misses,
         the matches far better after about ten (measured on the Piper recording,
-        docs/long_outages.md). 0: the neighbours from the first miss. The calibration picks
-        it per data (among candidates), so a burst is VAR, then MotionMatch, then fade and
-        hold, each where it pays.
+        docs/long_outages.md). 0: the neighbours from the first miss. Default 4: what the
+        Piper recording's validation chose among 0 and 4 (benchmarks/long_outages.py); on the
+        synthetic operators lead 4 is 3.6x better than lead 0 over 5-miss bursts (k = 16). A
+        calibration among candidates can pick it per data, so a burst is VAR, then
+        MotionMatch, then fade and hold, each where it pays.
     recent : int, optional
         Index only the newest ``recent`` segments (of those given to :meth:`fit`, then
         after each :meth:`extend`); None: all. The operator's motion drifts over a session,
@@ -143,7 +145,7 @@ class MotionMatch(Forecaster):
     brute_force_entries: int = 400_000
 
     def __init__(self, lags: int = 5, k: int = 16, eps: float = 1e-9,
-                 recent: int | None = None, lead: int = 0) -> None:
+                 recent: int | None = None, lead: int = 4) -> None:
         self.lags = lags
         self.k = k
         self.eps = eps
