@@ -107,8 +107,17 @@ def calibrated(train: list, validation: list, test: list, horizon_s: float, robo
     pick = min(scores, key=scores.get)
     out["auto (chosen)"] = out[{"VAR(5)": "VAR+auto", fixed_name: "MotionMatch+auto (fit's index)"}
                                .get(pick, "MotionMatch+auto (growing index)")]
+    # per depth on the validation windows: what each model's own chain or plan costs (mean
+    # squared joint error, rad^2), the evidence for lead (VAR first, the matches after)
+    depths = (1, 3, 5, 10, 25, 50, 100)
+    curves = {"Hold": var_policy.calibration.hold, "VAR(5) chain": var_policy.calibration.chain}
+    for name in (grow_name, grow_name.replace("lead=4", "lead=0")):
+        if name in grow_policies:
+            curves[name + " plan"] = grow_policies[name].calibration.chain
+    depth_table = {name: {str(k): float(c[k - 1]) for k in depths if k <= len(c)}
+                   for name, c in curves.items()}
     return {"models": out, "mm_name": grow_name, "fixed_name": fixed_name, "pick": pick,
-            "scores": scores, "growing_candidates": candidates}
+            "scores": scores, "growing_candidates": candidates, "depth_table": depth_table}
 
 
 def model_for(model, episode: int):
@@ -195,9 +204,10 @@ def figure(setup: dict, test: list, burst: tuple[int, int], length: int, path: P
                 label="VAR+auto (fade)")
         ax.fill_between(burst_t, plan[:, j] - spread[:, j], plan[:, j] + spread[:, j],
                         color="tab:blue", alpha=0.2, lw=0, label="MotionMatch plan +- 1 sd")
-        ax.plot(burst_t, plan[:, j], color="tab:blue", lw=1, ls="--", label="MotionMatch plan")
-        ax.plot(burst_t, runs[GROWING][:, j], color="tab:blue", lw=1.5,
+        ax.plot(burst_t, runs[GROWING][:, j], color="tab:blue", lw=3, alpha=0.6,
                 label="MotionMatch+auto (executed)")
+        # on top: where the executed line covers it, the plan was executed as made
+        ax.plot(burst_t, plan[:, j], color="navy", lw=1, ls="--", label="MotionMatch plan")
         ax.set_ylabel(f"{seg.joint_names[j]} [rad]")
     axes[0].legend(fontsize=7, ncol=3, loc="best")
     axes[-1].set_xlabel(f"time in test episode {k} [s] (grey: {length} commands lost, "
@@ -235,6 +245,13 @@ def main() -> None:
         f"{n} {v:.3f}" for n, v in sorted(setup["growing_candidates"].items(), key=lambda x: x[1])))
     for name in ("VAR+auto", "MotionMatch+auto (fit's index)", GROWING):
         print(f"  {name}: {models[name][1].calibration.note}")
+    table = setup["depth_table"]
+    depths = list(next(iter(table.values())))
+    print("\nvalidation, mean squared joint error [rad^2] after k misses (own chain or plan):\n")
+    print("| model | " + " | ".join(f"k = {k}" for k in depths) + " |")
+    print("|---|" + "---|" * len(depths))
+    for name, row in table.items():
+        print(f"| {name} | " + " | ".join(f"{row[k]:.5f}" for k in depths) + " |")
     rng = np.random.default_rng(args.seed)
     train_q = [s.q for s in train + validation]
     rows, examples = {}, {}
@@ -282,6 +299,7 @@ def main() -> None:
               "horizon_s": args.horizon_s, "split": [len(train), len(validation), len(test)],
               "scores": setup["scores"], "chosen": setup["pick"],
               "growing_candidates": setup["growing_candidates"],
+              "depth_table": setup["depth_table"],
               "notes": {n: models[n][1].calibration.note
                         for n in ("VAR+auto", "MotionMatch+auto (fit's index)", GROWING)},
               "figure_burst": {"test_segment": examples[100][0], "start": examples[100][1]},

@@ -145,7 +145,8 @@ def test_step_wise_core_executes_the_batch_form_plans():
             core.on_command(i, q[i], i * 0.01 + delays[i])
         rows.append(core.tick(i)[0])
         spreads.append(core.forecast_spread)
-    assert core.engine == "stream"
+    # the fast tick plans in compiled code when the plan is compiled, else the stream
+    assert core.engine == ("numba" if model._plan_arrays() is not None else "stream")
     np.testing.assert_array_equal(np.array(rows), batch.executed)
     # the telemetry's spread: the plan's, on forecast slots only, growing along the burst
     assert all(s is None for s, d in zip(spreads, delays) if np.isfinite(d))

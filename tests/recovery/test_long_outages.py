@@ -206,11 +206,12 @@ def test_the_stream_makes_a_long_plan_a_part_at_a_time():
     np.testing.assert_array_equal(result.executed[100:190], model.plan(q[:100], 200)[:90])
 
 
-def _core_run(model, q, policy, missed, prepare: bool, late: dict | None = None):
+def _core_run(model, q, policy, missed, prepare: bool, late: dict | None = None,
+              engine: str = "auto"):
     """A RecoveryCore fed ``q`` on time except ``missed``, calling ``prepare()`` between
     ticks as the agent does; ``late``: slot -> arrival time of a command that comes late.
     Returns the executed commands and the prepare() results."""
-    core = RecoveryCore(model, PERIOD, PERIOD, initial=q[0], policy=policy)
+    core = RecoveryCore(model, PERIOD, PERIOD, initial=q[0], policy=policy, engine=engine)
     executed, prepared = [], []
     for slot in range(len(q)):
         if not missed[slot]:
@@ -237,8 +238,8 @@ def test_a_plan_prepared_between_ticks_is_the_one_the_first_miss_executes():
     made = []
     original = model._plan_part
     model._plan_part = lambda w, start, count: (made.append(start), original(w, start, count))[1]
-    try:
-        ahead, prepared = _core_run(model, q, policy, missed, prepare=True)
+    try:   # the stream's plan parts (the fast tick's: tests/recovery/test_fast_tick.py)
+        ahead, prepared = _core_run(model, q, policy, missed, prepare=True, engine="stream")
     finally:
         model._plan_part = original
     np.testing.assert_array_equal(ahead, plain)          # the same commands, bit for bit

@@ -546,17 +546,19 @@ def test_a_motion_match_without_a_compiled_plan_is_refused_with_its_reason():
                               policy=policy, period_s=PERIOD, engine="numba")
 
 
-def test_the_fast_tick_still_refuses_plans_and_spread_limits():
-    """The agent's one-slot step (fast_tick) plans nothing: it leaves both to the stream."""
+def test_the_fast_tick_takes_what_the_kernel_takes_for_plans_and_spread_limits():
+    """The agent's one-slot step (fast_tick) plans and reads the spread as this kernel does
+    (tests/recovery/test_fast_tick.py compares it with the stream); a plan made in Python
+    stays on the stream."""
     from foreco.recovery import RecoveryCore
     from foreco.recovery.fast_tick import fast_refusal
 
-    assert "plans" in fast_refusal(motion_match(), RecoveryPolicy())
     policy = RecoveryPolicy(fade=Fade(spread_limit=0.01))
-    assert "spread_limit" in fast_refusal(model("var", 3), policy)
-    assert fast_refusal(model("var", 3), RecoveryPolicy(fade=Fade())) is None
+    for forecaster in (motion_match(), model("var", 3)):
+        assert fast_refusal(forecaster, policy) == kernel_refusal(forecaster, policy)
+    assert "scipy" in fast_refusal(motion_match("scipy"), policy)
     core = RecoveryCore(motion_match(), PERIOD, initial=MOTION[0], policy=policy)
-    assert core.engine == "stream"
+    assert core.engine == ("numba" if HAVE_NUMBA else "stream")
 
 
 @pytest.mark.parametrize("search", ["scan", "tree"])

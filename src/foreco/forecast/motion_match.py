@@ -508,6 +508,18 @@ def _window_key(windows, row, inverse, lags, key):  # noqa: ANN001
                 * inverse[d + j]
 
 
+def _insert(best, which, dist2, p):  # noqa: ANN001
+    """Put ``dist2`` (key ``p``) into the sorted k best, dropping the last (call only when it
+    is below the k-th): after the equal ones already there, so the first found stays first."""
+    slot = best.shape[0] - 1
+    while slot > 0 and best[slot - 1] > dist2:
+        best[slot] = best[slot - 1]
+        which[slot] = which[slot - 1]
+        slot -= 1
+    best[slot] = dist2
+    which[slot] = p
+
+
 def _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which,  # noqa: ANN001
             stack_node, stack_bound):
     """Exact depth-first k-nearest search of ``key`` over the flattened tree: ``best`` gets
@@ -535,13 +547,7 @@ def _search(key, k, keys, dims, splits, lesser, greater, start, end, best, which
                     diff = key[m] - keys[p, m]
                     dist2 += diff * diff
                 if dist2 < best[k - 1]:
-                    slot = k - 1
-                    while slot > 0 and best[slot - 1] > dist2:
-                        best[slot] = best[slot - 1]
-                        which[slot] = which[slot - 1]
-                        slot -= 1
-                    best[slot] = dist2
-                    which[slot] = p
+                    _insert(best, which, dist2, p)
             continue
         gap = key[dim] - splits[node]
         if gap < 0.0:
@@ -574,15 +580,8 @@ def _scan(key, k, keys_t, squared, best, which):  # noqa: ANN001
         best[m] = np.inf
         which[m] = -1
     for p in range(n):
-        dist2 = squared[p]
-        if dist2 < best[k - 1]:
-            slot = k - 1
-            while slot > 0 and best[slot - 1] > dist2:
-                best[slot] = best[slot - 1]
-                which[slot] = which[slot - 1]
-                slot -= 1
-            best[slot] = dist2
-            which[slot] = p
+        if squared[p] < best[k - 1]:
+            _insert(best, which, squared[p], p)
 
 
 def _nearest_rows(windows, inverse, lags, k, keys, keys_t, dims, splits, lesser,  # noqa: ANN001
@@ -607,6 +606,17 @@ def _nearest_rows(windows, inverse, lags, k, keys, keys_t, dims, splits, lesser,
             index[row, m] = which[m]
 
 
+def _inverse_weights(dist, row, eps, weight):  # noqa: ANN001
+    """``weight[m] = u_m / sum(u)``, ``u_m = 1 / (dist[row, m] + eps)``, summed in neighbour
+    order (the numpy form's cumsum order)."""
+    total = 0.0
+    for m in range(weight.shape[0]):
+        weight[m] = 1.0 / (dist[row, m] + eps)
+        total += weight[m]
+    for m in range(weight.shape[0]):
+        weight[m] = weight[m] / total
+
+
 def _match(windows, inverse, lags, k, eps, keys, keys_t, moves, dims, splits,  # noqa: ANN001
            lesser, greater, start, end, out, spreads):
     """Compiled k-nearest forecast of each window (numba source; see the module notes).
@@ -623,12 +633,7 @@ def _match(windows, inverse, lags, k, eps, keys, keys_t, moves, dims, splits,  #
                   end, dist, which)
     weight = np.empty(k)
     for row in range(n):
-        total = 0.0
-        for m in range(k):
-            weight[m] = 1.0 / (dist[row, m] + eps)
-            total += weight[m]
-        for m in range(k):
-            weight[m] = weight[m] / total
+        _inverse_weights(dist, row, eps, weight)
         for j in range(d):
             mean = 0.0
             for m in range(k):
@@ -664,12 +669,7 @@ def _follow(windows, inverse, lags, k, eps, keys, keys_t, dims, splits, lesser, 
     _nearest_rows(windows, inverse, lags, k, keys, keys_t, dims, splits, lesser, greater, start,
                   end, dist, which)
     weight = np.empty(k)
-    total = 0.0
-    for m in range(k):
-        weight[m] = 1.0 / (dist[0, m] + eps)
-        total += weight[m]
-    for m in range(k):
-        weight[m] = weight[m] / total
+    _inverse_weights(dist, 0, eps, weight)
     # each neighbour's last row, segment end and pose, once; then per step its row's joints
     # read contiguously. Each (step, joint) sum still runs over the neighbours in order, as
     # the numpy form's cumsum does (the same bits).
@@ -764,13 +764,18 @@ def _compiled() -> Any:
         return None
     from foreco.jit import njit_cached, rebind
 
-    key, search, scan = njit_cached(_window_key), njit_cached(_search), njit_cached(_scan)
+    insert = njit_cached(_insert)
+    key = njit_cached(_window_key)
+    search = njit_cached(rebind(_search, _insert=insert))
+    scan = njit_cached(rebind(_scan, _insert=insert))
     nearest = njit_cached(rebind(_nearest_rows, _window_key=key, _search=search, _scan=scan))
-    match = njit_cached(rebind(_match, _nearest_rows=nearest))
+    weights = njit_cached(_inverse_weights)
+    match = njit_cached(rebind(_match, _nearest_rows=nearest, _inverse_weights=weights))
     row = njit_cached(_follow_row)
     follow = njit_cached(rebind(_follow, _nearest_rows=nearest, _follow_row=row,
+                                _inverse_weights=weights,
                                 _hand_over=njit_cached(rebind(_hand_over, _follow_row=row))))
-    return match, nearest, follow
+    return match, nearest, follow, weights
 
 
 _COMPILED: Any = None
@@ -788,6 +793,12 @@ def _numba_nearest() -> Any:
     """:func:`_nearest_rows` compiled (call only after :func:`_numba_match` found numba)."""
     _numba_match()
     return _COMPILED[1]
+
+
+def _numba_inverse_weights() -> Any:
+    """:func:`_inverse_weights` compiled (call only after :func:`_numba_match` found numba)."""
+    _numba_match()
+    return _COMPILED[3]
 
 
 def _numba_follow() -> Any:

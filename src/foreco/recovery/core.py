@@ -428,8 +428,9 @@ class RecoveryCore:
         How a slot is executed. ``"numba"``: the compiled step of
         :mod:`foreco.recovery.fast_tick` (one call per slot, no allocation: a missed tick costs
         a few microseconds), for the forecasters and policies the compiled policy kernel covers
-        (offline linear forecasters; fade, limits, stabilise; not rejoin, resync, piggyback:
-        ConfigError naming why); ``"python"``: the same step's source as plain Python (slow:
+        (offline linear forecasters, and planning ones with a compiled plan: MotionMatch
+        without the scipy query engine; fade with its spread limit, limits, stabilise; not
+        rejoin, resync, piggyback: ConfigError naming why); ``"python"``: the same step's source as plain Python (slow:
         for tests); ``"stream"``: :class:`~foreco.recovery.stream.RecoveryStream`, every
         policy. ``"auto"`` (default) takes ``"numba"`` when numba is installed and the policy
         is covered, else ``"stream"``. All of them execute the same commands bit for bit; the
@@ -461,11 +462,6 @@ class RecoveryCore:
                               "foreco.recovery.calibrate(forecaster, validation, period_s)")
         self._lags = forecaster.history_length
         self._fast = self._fast_kernel(forecaster, start, period, engine)
-        self._spread_table = None
-        if self._fast is not None and not isinstance(forecaster, Hold):
-            fade = self.policy.fade
-            self._spread_table = forecaster.burst_spread(
-                fade.stop_after if fade is not None else 256)
         stream = None if self._fast is not None else RecoveryStream(forecaster, start, period,
                                                                     self.policy)
         self._stream = stream
@@ -514,18 +510,11 @@ class RecoveryCore:
         """Per joint, the spread of the forecast the latest slot executed, in the commands'
         unit (None: the slot was not a forecast, or the forecaster reports no spread): a
         MotionMatch plan's, or a VAR chain's at the burst's depth
-        (:meth:`~foreco.forecast.base.Forecaster.plan_with_spread`). Coasting slots report
-        none. On the compiled path a slot where fade's guard replaced the chain still reports
-        the chain's spread (the stream reports none)."""
+        (:meth:`~foreco.forecast.base.Forecaster.plan_with_spread`). Coasting slots, and those
+        where fade's guard replaced the forecast, report none; every path reports the same."""
         if self._stream is not None:
             return self._stream.forecast_spread
-        if self._last_status is not Status.FORECAST or self._spread_table is None:
-            return None
-        burst, fade = self.counters.current_burst, self.policy.fade
-        if not 1 <= burst <= len(self._spread_table) or (
-                fade is not None and fade.coast and burst > fade.after):
-            return None
-        return self._spread_table[burst - 1].copy()
+        return self._fast.forecast_spread()
 
     @property
     def next_slot(self) -> int:
@@ -599,13 +588,13 @@ class RecoveryCore:
             return self._stream.last_executed, self._last_status
         slot = self._slot
         if slot <= i:  # the hot path: one compiled call per slot, no validation
-            pending, step, f, s = self._pending, fast.step, fast.f, fast.s
+            pending, step, f, s, args = self._pending, fast.step, fast.f, fast.s, fast.args
             while slot <= i:
                 entry = pending.pop(slot, None)
                 if entry is None:
-                    code = step(f, s, fast.dummy, False)
+                    code = step(f, s, fast.dummy, False, *args)
                 else:
-                    code = step(f, s, entry[0], True)
+                    code = step(f, s, entry[0], True, *args)
                 slot += 1
             self._slot = slot
             self._last_status = _STATUSES[code]
@@ -614,9 +603,14 @@ class RecoveryCore:
     def prepare(self) -> bool:
         """Work that the next slot may need, done now (call it between ticks, while waiting):
         a planning forecaster's plan for a burst that the next slot would start
-        (:meth:`~foreco.recovery.stream.RecoveryStream.prepare_plan`). True if anything was
-        done; False on the compiled path or when there is nothing to do (cheap to call)."""
-        return self._stream is not None and self._stream.prepare_plan()
+        (:meth:`~foreco.recovery.stream.RecoveryStream.prepare_plan`; on the compiled path
+        :meth:`~foreco.recovery.fast_tick.TickKernel.prepare`, compiled). It changes nothing
+        that a tick executes: a prepared plan is used only if the window is still the same
+        at the miss. True if anything was done; False when there is nothing to do (cheap to
+        call)."""
+        if self._stream is not None:
+            return self._stream.prepare_plan()
+        return self._fast.prepare()
 
     def _execute_slot(self, slot: int) -> None:
         if self._late:

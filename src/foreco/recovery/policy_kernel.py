@@ -36,7 +36,8 @@ rewrite the history and re-forecast the window behind them) and ``piggyback`` (t
 forecasts are made lazily, by the sender's model in Python), online or non-linear forecasters
 (their ``_predict_next`` is Python), and a planning forecaster whose plan is made in Python
 (the scipy query engine). :func:`kernel_refusal` says which applies. The agent's one-slot step
-(:mod:`foreco.recovery.fast_tick`) shares the helpers but neither plans nor reads a spread.
+(:mod:`foreco.recovery.fast_tick`) shares the helpers and runs the same rule, plans and spread
+limit included.
 
 Bit for bit
 -----------
