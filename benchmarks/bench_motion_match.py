@@ -7,13 +7,14 @@ motion repeated in 50 segments (tests/forecast/test_motion_match.py's generator)
 
 1. The agent's tick: ``RecoveryCore.tick`` (the agent's call, one per slot) timed on each missed
    slot of bursts of ``--burst`` misses from random origins in the test episodes, the core fed
-   the episode on time before; MotionMatch (k = 16, and the Piper benchmark's choice k = 32,
-   recent = 8, lead = 4) and VAR(5) under the plain rule and under a fade whose horizon
-   (``--horizon-s``, 7 s) is the plan's length; p50 and p99 over all missed ticks, and apart for
-   a burst's first miss (where the plan's first part is made: the stream makes a plan 8, 16, then
-   32 rows at a time as the burst reaches them); MotionMatch also with ``RecoveryCore.prepare()``
-   after every tick, as the agent calls it while it waits for the next slot (the first part of
-   the plan is then made before the miss; its cost is timed apart, off the tick).
+   the episode on time before; MotionMatch (the defaults, k = 16 and lead = 4; and the Piper
+   benchmark's choice k = 32, recent = 8, lead = 4) and VAR(5), under the plain rule and under
+   a fade whose horizon (``--horizon-s``, 7 s) is the plan's length; p50 and p99 over all missed
+   ticks, and apart for a burst's first miss, where the plan is started (the compiled tick
+   searches once per plan and makes 8, then 16 rows at a time; the Python stream makes 8, 16,
+   then 32). MotionMatch also with ``RecoveryCore.prepare()`` after every tick, as the agent
+   calls it while it waits for the next slot (the plan's search and first rows are then made
+   before the miss; that cost is timed apart, off the tick).
 2. Batch: ``Variant(model).simulate(q, delays, deadline, period)`` (the sweep's call) on a stream
    of ``--commands`` commands (the test episodes, repeated) with ``--miss`` of them missed in
    bursts of ``--burst``; best of ``--repeats``; command-steps/s counts every command. With the
@@ -118,8 +119,8 @@ def main() -> None:
     print(f"foreco {foreco.__version__}, numpy {np.__version__}, Python "
           f"{platform.python_version()}; data {args.data}: {len(train)} training segments "
           f"({sum(map(len, train))} commands, {len(mm.last_)} windows indexed, key "
-          f"{mm.scale_.size}-d), {len(test)} test segments; MotionMatch(lags=5, k={mm.k}), "
-          f"VAR(lags=5); seed 0\n")
+          f"{mm.scale_.size}-d), {len(test)} test segments; MotionMatch(lags=5, k={mm.k}, "
+          f"lead={mm.lead}), VAR(lags=5); seed 0\n")
     check = Checks("bench_motion_match")
     rng = np.random.default_rng(0)
     rows = []
@@ -133,7 +134,7 @@ def main() -> None:
                 f"fade, horizon {horizon} slots": RecoveryPolicy(fade=Fade(
                     after=horizon, hold_after=horizon, stop_after=horizon, factor=0.9,
                     coast=True, guard_acceleration=1e6))}
-    models = {"VAR(5)": var, f"MotionMatch(k={mm.k})": mm,
+    models = {"VAR(5)": var, f"MotionMatch(k={mm.k}, lead={mm.lead})": mm,
               f"MotionMatch(k={led.k}, recent={led.recent}, lead={led.lead})": led}
     for engine in engines:
         for model in (mm, led):

@@ -125,3 +125,25 @@ def test_cli_grow_index_with_a_var_model_fails_before_any_work(tmp_path, capsys)
     VAR(lags=2).fit(Trajectory(smooth_stream(300), PERIOD)).save(var_file)   # 6 joints
     assert main(["agent", "--model-file", str(var_file), "--grow-index"]) == 2
     assert "'agent.grow_index' is true but the model (VAR" in capsys.readouterr().err
+
+
+def test_the_running_agent_prepares_plans_between_ticks(mm_file, monkeypatch, tmp_path):
+    from foreco.recovery import RecoveryCore
+    from foreco.runtime.link import LinkConfig
+    from tests.runtime.live_helpers import Pipeline, status_total
+
+    calls = []
+    original = RecoveryCore.prepare
+    monkeypatch.setattr(RecoveryCore, "prepare",
+                        lambda self: calls.append(original(self)) or calls[-1])
+    q = np.ascontiguousarray(pick_and_place(1, seed=35, noise=0.0)[0][:120])
+    link = LinkConfig(mode="bursts", n_commands=len(q), burst_len=10, n_bursts=2, min_gap=30,
+                      margin=20, seed=6)
+    pipe = Pipeline(q, link, model_file=str(mm_file), joint_count=3, period_s=PERIOD,
+                    deadline_s=0.1, limits_robot="")
+    summary = pipe.run()
+    assert summary["ticks"] == status_total(summary) and summary["forecast"] >= 20
+    # a plan made ahead once per on-time slot from R = 5 commands on (measured: 96 of 100;
+    # a loop running behind would skip a few), never twice for one slot
+    made = sum(calls)
+    assert summary["on_time"] - 4 - 5 <= made <= summary["on_time"] - 4 and False in calls

@@ -11,7 +11,9 @@ datagrams never reach the core: they are counted by reason and dropped.
 
 One thread runs everything: it waits on the inbox until the next slot time, draining
 datagrams (a bounded batch at a time, so a flood cannot delay a tick by more than one batch),
-and ticks every slot whose time has come, in order, logging each one. A tick that runs more
+and ticks every slot whose time has come, in order, logging each one. Ahead of a slot it calls
+``RecoveryCore.prepare()`` once: a planning model's plan for a burst that the slot would start
+is made then, not at the miss. A tick that runs more
 than one period after its slot time is a *deadline miss* of the agent
 (``agent_deadline_misses``): the robot would have missed a period whatever the network did.
 Such a miss has two possible causes, told apart per tick: the agent's own processing (its
