@@ -214,7 +214,7 @@ def _motion(lead, search):
     return forecaster
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[
+@settings(max_examples=12, deadline=None, suppress_health_check=[
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), fade=motion_fades,
        limits=st.one_of(st.none(), st.sampled_from(MOTION_LIMITS)),

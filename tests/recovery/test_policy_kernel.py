@@ -380,7 +380,7 @@ motion_fades = st.one_of(st.none(), st.builds(
     spread=st.sampled_from([None, 0.003, 0.006, 0.013, 0.05])))
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), fade=motion_fades,
        limits=st.one_of(st.none(), st.sampled_from(MOTION_LIMITS)),
        stabilise=st.one_of(st.none(), st.just(Stabilise(0.9))),

@@ -22,7 +22,7 @@ import numpy as np
 from foreco.errors import ConfigError
 
 __all__ = ["checked_linear_form", "companion_radius", "declared_linear_form", "lag_radius",
-           "weight_blocks"]
+           "lag_sum_step", "weight_blocks"]
 
 
 def declared_linear_form(forecaster: Any) -> tuple[np.ndarray, np.ndarray] | None:
@@ -83,3 +83,24 @@ def lag_radius(lag_blocks: list[np.ndarray]) -> float:
     if not np.all(np.isfinite(companion)):
         return float("inf")
     return float(np.max(np.abs(np.linalg.eigvals(companion))))
+
+
+def lag_sum_step(window: np.ndarray, weights_t: np.ndarray, intercept: np.ndarray) -> np.ndarray:
+    """One linear forecast, in the kernel's summation order (``np.add.accumulate`` is
+    sequential, so it cannot reorder the sum).
+
+    Parameters
+    ----------
+    window : ndarray of shape (R, d), C-contiguous
+    weights_t : ndarray of shape (R*d, d)
+        The weights transposed, C-contiguous.
+    intercept : ndarray of shape (d,)
+
+    Returns
+    -------
+    ndarray of shape (d,)
+    """
+    terms = np.empty((weights_t.shape[0] + 1, weights_t.shape[1]))
+    terms[0] = intercept
+    np.multiply(weights_t, window.reshape(-1, 1), out=terms[1:])
+    return np.add.accumulate(terms, axis=0)[-1]

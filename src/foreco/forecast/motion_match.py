@@ -449,10 +449,10 @@ def lead_handover(window: np.ndarray, plan: np.ndarray, spread: np.ndarray,
     """The plan with its first ``lead`` steps replaced by the linear chain from ``window`` and
     the rest continued from there: ``out[h] = chain[a - 1] + (plan[h] - plan[a - 1])`` for
     h >= a = min(lead, steps). The chain is the fixed-order lag sum
-    (:func:`~foreco.recovery.compiled.lag_sum_step`, the compiled kernels' arithmetic); its
+    (:func:`~foreco.forecast.linear_form.lag_sum_step`, the compiled kernels' arithmetic); its
     spread is the lead VAR's chain spread (``lead_spread``; the plan's own where None), the
     continued steps keep the neighbours' spread."""
-    from foreco.recovery.compiled import lag_sum_step
+    from foreco.forecast.linear_form import lag_sum_step
 
     a = min(int(lead), len(plan))
     out, out_spread = plan.copy(), spread.copy()

@@ -33,6 +33,8 @@ import numpy as np
 from foreco.errors import ConfigError
 from foreco.forecast.base import Forecaster
 from foreco.forecast.linear_form import checked_linear_form, declared_linear_form
+# the one-window step lives with the linear form (a forecaster's own plan uses it too)
+from foreco.forecast.linear_form import lag_sum_step  # noqa: F401 - re-exported
 from foreco.forecast.simple import Hold, MovingAverage
 
 ENGINES = ("auto", "numba", "python")
@@ -124,27 +126,6 @@ def lag_sum_rows(windows: np.ndarray, weights: np.ndarray, intercept: np.ndarray
         np.multiply(weights[:, m, None], columns[m], out=term)
         acc += term
     return acc.T
-
-
-def lag_sum_step(window: np.ndarray, weights_t: np.ndarray, intercept: np.ndarray) -> np.ndarray:
-    """One linear forecast, in the kernel's summation order (``np.add.accumulate`` is
-    sequential, so it cannot reorder the sum).
-
-    Parameters
-    ----------
-    window : ndarray of shape (R, d), C-contiguous
-    weights_t : ndarray of shape (R*d, d)
-        The weights transposed, C-contiguous.
-    intercept : ndarray of shape (d,)
-
-    Returns
-    -------
-    ndarray of shape (d,)
-    """
-    terms = np.empty((weights_t.shape[0] + 1, weights_t.shape[1]))
-    terms[0] = intercept
-    np.multiply(weights_t, window.reshape(-1, 1), out=terms[1:])
-    return np.add.accumulate(terms, axis=0)[-1]
 
 
 def _numba_kernel() -> Any:
