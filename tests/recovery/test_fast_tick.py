@@ -26,7 +26,7 @@ from foreco.recovery.policy import Stabilise
 
 from .test_policy_kernel import (MOTION, MOTION_LIMITS, PERIOD, fades, limit_sets, lossy_delays,
                                  _pick_and_place, model, models, motion_fades, motion_match,
-                                 streams)
+                                 streams, var_with_spread_limit)
 
 HAVE_NUMBA = find_spec("numba") is not None
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
@@ -284,16 +284,11 @@ def test_calibrated_like_motion_match_policies_in_the_fast_tick(search):
        longest=st.sampled_from([3, 15, 70]))
 def test_a_var_spread_limit_in_the_fast_tick_equals_the_stream(seed, fade, limits, lags,
                                                                quantile, longest):
-    import dataclasses
-
-    fade = fade or Fade()
-    var = model("var", lags)
-    wide = np.max(var.chain_spread(fade.stop_after), axis=1)
-    limit = float(wide[min(quantile, len(wide) - 1)]) * 0.999
+    var, fade = var_with_spread_limit(lags, fade, quantile)
     rng = np.random.default_rng(seed)
     q = streams("beyond", 200, seed % 5)
     delays = lossy_delays(rng, len(q), PERIOD, 0.2, bursts=3, longest=longest, gap=2)
-    policy = RecoveryPolicy(fade=dataclasses.replace(fade, spread_limit=limit), limits=limits)
+    policy = RecoveryPolicy(fade=fade, limits=limits)
     _, spread = assert_same(q, delays, var, PERIOD, policy, prepare=(False, True))
     assert len(spread) == len(q)
 

@@ -478,16 +478,21 @@ def test_a_spread_limit_starts_fade_earlier_in_the_kernel():
        longest=st.sampled_from([3, 15, 70]))
 def test_a_var_spread_limit_in_the_kernel_equals_the_stream(seed, fade, limits, lags,
                                                             quantile, longest):
-    if fade is None:
-        fade = Fade()
-    var = model("var", lags)
-    wide = np.max(var.chain_spread(fade.stop_after), axis=1)
-    limit = float(wide[min(quantile, len(wide) - 1)]) * 0.999
+    var, fade = var_with_spread_limit(lags, fade, quantile)
     rng = np.random.default_rng(seed)
     q = streams("beyond", 300, seed % 5)
     delays = lossy_delays(rng, len(q), PERIOD, 0.2, bursts=3, longest=longest, gap=2)
-    run_three(q, delays, var, PERIOD, RecoveryPolicy(
-        fade=dataclasses.replace(fade, spread_limit=limit), limits=limits))
+    run_three(q, delays, var, PERIOD, RecoveryPolicy(fade=fade, limits=limits))
+
+
+def var_with_spread_limit(lags: int, fade: Fade | None, quantile: int):
+    """VAR(lags) and ``fade`` (default Fade()) with a spread limit just below the chain's
+    spread at depth ``quantile`` (capped at the horizon): fade starts there."""
+    fade = fade or Fade()
+    var = model("var", lags)
+    wide = np.max(var.chain_spread(fade.stop_after), axis=1)
+    limit = float(wide[min(quantile, len(wide) - 1)]) * 0.999
+    return var, dataclasses.replace(fade, spread_limit=limit)
 
 
 def test_calibrated_motion_match_policies_run_in_the_kernel():
